@@ -1,0 +1,42 @@
+# Two commands from nothing: `make train` (the main job, small default) and `make test`.
+# Both create or reuse the virtualenv in $(VENV) and install what they need.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+# The torch wheel is pinned in the set-up path: torch==2.13.0 is the CPU build on the reference
+# machine. A CUDA user installs their own torch build into $(VENV) first, or overrides TORCH.
+TORCH ?= torch==2.13.0
+STAMP := $(VENV)/.dexpour-ti-installed
+BACKEND ?= taichi-cpu
+
+.PHONY: install test train bench spheres clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install --quiet "$(TORCH)"
+	$(PY) -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+# The trainer (train/ppo.py) does not exist yet: until it does, the main job is the most complete
+# pipeline there is, the robot model: its summary, the home pose rendered to runs/robot/, and the
+# batched-kinematics benchmark. It does not train anything.
+train: $(STAMP)
+	$(PY) -m dexpour_ti.robot --info --backend $(BACKEND)
+	$(PY) viz/plot_robot.py --backend $(BACKEND) --out runs/robot/home_pose.png
+	$(PY) bench/kinematics.py --backend $(BACKEND) --num-envs 1024 --json runs/robot/bench_kinematics.json
+
+bench: $(STAMP)
+	$(PY) bench/kinematics.py --backend $(BACKEND) --num-envs 4096 --json runs/bench_kinematics.json
+
+# Regenerate robots/franka_allegro/ (URDF, sphere model, fit report) from example-robot-data.
+spheres: $(STAMP)
+	$(PY) robots/generate.py
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

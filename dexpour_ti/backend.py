@@ -1,0 +1,49 @@
+"""Choosing the Taichi backend once, at an entry point (`--backend taichi-cpu | taichi-cuda`)."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+
+#: Backend names accepted on every command line of this project.
+BACKENDS: tuple[str, ...] = ("taichi-cpu", "taichi-cuda")
+
+_current: str | None = None
+
+
+def check_backend(name: str) -> str:
+    """Return `name` if it is a known backend, else raise ValueError listing the valid names."""
+    if name not in BACKENDS:
+        raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
+    return name
+
+
+def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet: bool = True) -> str:
+    """Initialise Taichi for `name` ('taichi-cpu' or 'taichi-cuda'); idempotent for the same name.
+
+    Raises ValueError for an unknown name, RuntimeError if CUDA is asked for but unavailable (Taichi
+    would otherwise fall back to the CPU silently) or if a different backend is already running.
+    Taichi's banner goes to stderr when `quiet`, so stdout stays machine-readable.
+    """
+    global _current
+    check_backend(name)
+    if _current is not None:
+        if _current != name:
+            raise RuntimeError(f"Taichi already initialised with {_current!r}; cannot switch to {name!r}")
+        return name
+    redirect = contextlib.redirect_stdout(sys.stderr) if quiet else contextlib.nullcontext()
+    with redirect:
+        import taichi as ti
+
+        arch = ti.cpu if name == "taichi-cpu" else ti.cuda
+        ti.init(arch=arch, debug=debug, random_seed=random_seed, log_level=ti.WARN if quiet else ti.INFO)
+        actual = ti.lang.impl.current_cfg().arch
+    if actual != arch:
+        raise RuntimeError(f"backend {name!r} requested but Taichi started on {actual}; is a CUDA GPU available?")
+    _current = name
+    return name
+
+
+def current_backend() -> str | None:
+    """The backend initialised in this process, or None."""
+    return _current

@@ -1,0 +1,44 @@
+"""Shared fixtures: Taichi is initialised once per test session on the CPU backend."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from dexpour_ti import backend
+
+# One Taichi init for the whole session. DEXPOUR_TI_DEBUG=1 turns on Taichi's bounds checks.
+backend.init_backend("taichi-cpu", debug=os.environ.get("DEXPOUR_TI_DEBUG") == "1")
+
+
+@pytest.fixture(scope="session")
+def robot_model():
+    from dexpour_ti.robot.model import load_model
+
+    return load_model()
+
+
+@pytest.fixture(scope="session")
+def pin_robot():
+    from dexpour_ti.robot.ik import pinocchio_robot
+
+    return pinocchio_robot()
+
+
+@pytest.fixture(scope="session")
+def random_q() -> np.ndarray:
+    """200 configurations drawn uniformly within the joint limits (fixed seed)."""
+    from dexpour_ti.robot import constants
+
+    rng = np.random.default_rng(1234)
+    return rng.uniform(constants.POSITION_LOWER, constants.POSITION_UPPER, size=(200, constants.DOF))
+
+
+@pytest.fixture(scope="session")
+def kin200(robot_model):
+    """BatchedKinematics for 200 envs, shared so its kernels compile once."""
+    from dexpour_ti.robot.kinematics import BatchedKinematics
+
+    return BatchedKinematics(robot_model, 200)

@@ -1,0 +1,36 @@
+"""One-way imports: physics, fluid and robot code never import the task, trainer or RL libraries."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1] / "dexpour_ti"
+FORBIDDEN = {
+    "physics": {"gymnasium", "torch", "stable_baselines3", "dexpour_ti.task", "train", "viz"},
+    "fluid": {"gymnasium", "torch", "stable_baselines3", "dexpour_ti.task", "train", "viz"},
+    "robot": {"gymnasium", "torch", "stable_baselines3", "dexpour_ti.task", "train", "viz"},
+    "task": {"torch", "stable_baselines3", "train", "viz"},
+}
+
+
+def _imports(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+@pytest.mark.parametrize("package", sorted(FORBIDDEN))
+def test_no_upward_imports(package):
+    files = list((ROOT / package).rglob("*.py"))
+    assert files, f"dexpour_ti/{package} has no modules"
+    for f in files:
+        for name in _imports(f):
+            for bad in FORBIDDEN[package]:
+                assert not (name == bad or name.startswith(bad + ".")), f"{f.relative_to(ROOT)} imports {name}"
