@@ -1,0 +1,220 @@
+"""Position Based Fluids (Macklin & Müller 2013, "Position Based Fluids", SIGGRAPH).
+
+The density constraint C_i = rho_i / rho0 - 1 (Eq. 1), clamped at >= 0 so surface and wall particles
+are not pulled together, solved by Jacobi iterations: lambda_i (Eq. 11) with relaxation eps, then
+the position correction with artificial pressure s_corr (Eqs. 12-14), then XSPH viscosity (Eq. 17).
+Kernels: poly6 for density, spiky gradient for corrections (Müller et al. 2003).
+
+Solid walls enter the density as a continuous half-space of virtual particles (boundary_tables;
+cf. Akinci et al. 2012's boundary particles), so that particles at a wall are not under-dense and
+the pressure reaches the wall: the liquid stands at its true height and pushes on its container.
+
+Normalisation (docs/physics.md): a particle's mass is m = rest_density * d^3; rho0 is the SPH sum at
+an interior lattice particle (so the initial lattice is at rest); eps and s_corr are scaled by
+S0 = sum_k |grad_k C_i|^2 of an interior lattice particle, which makes them independent of units.
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+from dexpour_ti.physics.config import FluidParams
+
+
+def poly6(r: np.ndarray, h: float) -> np.ndarray:
+    """Poly6 kernel W(r, h) [1/m^3]."""
+    return np.where(r < h, 315.0 / (64.0 * math.pi * h**9) * (h * h - r * r) ** 3, 0.0)
+
+
+def spiky_grad_mag(r: np.ndarray, h: float) -> np.ndarray:
+    """|grad W_spiky(r, h)| [1/m^4]."""
+    return np.where(r < h, 45.0 / (math.pi * h**6) * (h - r) ** 2, 0.0)
+
+
+def lattice_constants(spacing: float, params: FluidParams) -> tuple[float, float, float]:
+    """(particle mass [kg], rest density rho0 [kg/m^3], S0 [1/m^2]) of a cubic lattice at `spacing`."""
+    h = params.kernel_ratio * spacing
+    n = int(math.ceil(params.kernel_ratio)) + 1
+    g = np.arange(-n, n + 1) * spacing
+    offsets = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    r = np.linalg.norm(offsets, axis=1)
+    mass = params.rest_density * spacing**3
+    rho0 = mass * poly6(r, h).sum()
+    nb = r > 0
+    grads = (mass / rho0) * (spiky_grad_mag(r[nb], h)[:, None] * (-offsets[nb] / r[nb, None]))
+    s0 = float((grads.sum(axis=0) ** 2).sum() + (grads**2).sum())
+    return mass, float(rho0), s0
+
+
+def boundary_tables(spacing: float, params: FluidParams, num: int = 64) -> tuple[np.ndarray, np.ndarray, float]:
+    """Density and normal-gradient of a solid wall seen by a particle at distance d from it.
+
+    The wall is a half-space of virtual particles continuing the fluid's lattice (first layer a
+    half spacing behind the wall plane), summed layer by layer and integrated in the wall's plane,
+    then scaled so that a lattice particle touching a flat wall (d = spacing / 2) gets exactly the
+    density its missing lattice neighbours would give. Returns (rho_b(d) [kg/m^3], g_b(d) [1/m]:
+    the normal component of sum_b (m / rho0) grad W_ib, negative = towards the wall, table step [m]),
+    tabulated for d in [0, h].
+    """
+    mass, rho0, _ = lattice_constants(spacing, params)
+    h = params.kernel_ratio * spacing
+    step = h / (num - 1)
+    rr = np.linspace(0.0, h, 400)
+    dr = rr[1] - rr[0]
+
+    def layers(dw: float) -> tuple[float, float]:
+        rho, grad = 0.0, 0.0
+        z = dw + 0.5 * spacing
+        while z < h:
+            r = np.sqrt(rr**2 + z**2)
+            w = poly6(r, h)
+            gz = -spiky_grad_mag(r, h) * z / np.maximum(r, 1e-12)
+            rho += mass / spacing**2 * float(np.sum(w * 2 * np.pi * rr) * dr)
+            grad += (mass / rho0) / spacing**2 * float(np.sum(gz * 2 * np.pi * rr) * dr)
+            z += spacing
+        return rho, grad
+
+    n = int(math.ceil(params.kernel_ratio)) + 1
+    g = np.arange(-n, n + 1) * spacing
+    off = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    missing = off[off[:, 2] <= -spacing + 1e-12]
+    exact = mass * float(poly6(np.linalg.norm(missing, axis=1), h).sum())
+    scale = exact / max(layers(0.5 * spacing)[0], 1e-12)
+    d = np.arange(num) * step
+    tab = np.array([layers(x) for x in d]) * scale
+    return tab[:, 0], tab[:, 1], step
+
+
+@ti.func
+def _poly6(r2, h):
+    w = 0.0
+    if r2 < h * h:
+        w = 315.0 / (64.0 * math.pi * h**9) * (h * h - r2) ** 3
+    return w
+
+
+@ti.func
+def _spiky_grad(rij, h):
+    r = rij.norm()
+    g = ti.Vector.zero(float, 3)
+    if 1e-9 < r < h:
+        g = -45.0 / (math.pi * h**6) * (h - r) ** 2 / r * rij
+    return g
+
+
+@ti.data_oriented
+class PBFSolver:
+    """The density constraint and XSPH of Position Based Fluids over a world's particles.
+
+    Args:
+        num_envs, capacity: particle array shape.
+        spacing: particle spacing d [m].
+        params: FluidParams.
+    """
+
+    def __init__(self, num_envs: int, capacity: int, spacing: float, params: FluidParams) -> None:
+        self.num_envs = num_envs
+        self.capacity = max(capacity, 1)
+        self.params = params
+        self.h = params.kernel_ratio * spacing
+        self.mass, self.rho0, self.s0 = lattice_constants(spacing, params)
+        self.eps = params.relaxation * self.s0
+        self.scorr_k = params.scorr_k / self.s0
+        self.w_dq = float(poly6(np.array(params.scorr_dq * self.h), self.h))
+        self.max_step = 0.5 * 0.5 * spacing  # cap of one correction: half a particle radius [m]
+        rho_b, grad_b, self.table_step = boundary_tables(spacing, params)
+        self.table_size = len(rho_b)
+        self.rho_table = ti.field(float, shape=self.table_size)
+        self.grad_table = ti.field(float, shape=self.table_size)
+        self.rho_table.from_numpy(rho_b.astype(np.float32))
+        self.grad_table.from_numpy(grad_b.astype(np.float32))
+        # filled by the world before each iteration: the solid walls' density and gradient at a particle
+        self.boundary_rho = ti.field(float, shape=(num_envs, self.capacity))
+        self.boundary_grad = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
+        self.boundary_grad_mug = ti.Vector.field(3, float, shape=(num_envs, self.capacity))  # the mug's part
+        self.dx_mug = ti.Vector.field(3, float, shape=(num_envs, self.capacity))  # displacement by the mug
+        self.lam = ti.field(float, shape=(num_envs, self.capacity))
+        self.density = ti.field(float, shape=(num_envs, self.capacity))
+        self.dx = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
+        self.dv = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
+
+    @ti.kernel
+    def _kernel_lambda(self, x: ti.template(), num_active: ti.template(), grid: ti.template()):
+        h, m, rho0 = self.h, self.mass, self.rho0
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < num_active[i_env]:
+                xi = x[i_env, i_p]
+                rho = m * _poly6(0.0, h) + self.boundary_rho[i_env, i_p]
+                grad_i = self.boundary_grad[i_env, i_p]
+                sum_sq = 0.0
+                for k in range(grid.num_neighbours[i_env, i_p]):
+                    j = grid.neighbours[i_env, i_p, k]
+                    rij = xi - x[i_env, j]
+                    rho += m * _poly6(rij.norm_sqr(), h)
+                    g = (m / rho0) * _spiky_grad(rij, h)
+                    grad_i += g
+                    sum_sq += g.norm_sqr()
+                self.density[i_env, i_p] = rho
+                c = ti.max(rho / rho0 - 1.0, 0.0)
+                self.lam[i_env, i_p] = -c / (sum_sq + grad_i.norm_sqr() + self.eps)
+
+    @ti.kernel
+    def _kernel_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template()):
+        h, m, rho0 = self.h, self.mass, self.rho0
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < num_active[i_env]:
+                xi = x[i_env, i_p]
+                li = self.lam[i_env, i_p]
+                d = ti.Vector.zero(float, 3)
+                for k in range(grid.num_neighbours[i_env, i_p]):
+                    j = grid.neighbours[i_env, i_p, k]
+                    rij = xi - x[i_env, j]
+                    scorr = -self.scorr_k * (_poly6(rij.norm_sqr(), h) / self.w_dq) ** self.params.scorr_n
+                    d += (li + self.lam[i_env, j] + scorr) * _spiky_grad(rij, h)
+                d *= m / rho0
+                d += li * self.boundary_grad[i_env, i_p]  # the walls push back
+                n = d.norm()
+                scale = 1.0
+                if n > self.max_step:
+                    scale = self.max_step / n
+                self.dx[i_env, i_p] = scale * d
+                # the mug's share: the world hands the reaction of this push to the mug (two-way)
+                self.dx_mug[i_env, i_p] = scale * li * self.boundary_grad_mug[i_env, i_p]
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < num_active[i_env]:
+                x[i_env, i_p] += self.dx[i_env, i_p]
+
+    @ti.func
+    def wall(self, d, n):
+        """(density [kg/m^3], gradient [1/m]) of a flat wall at distance d with outward normal n."""
+        rho = 0.0
+        g = ti.Vector.zero(float, 3)
+        if 0.0 <= d < self.h:
+            u = d / self.table_step
+            k = ti.min(ti.cast(ti.floor(u), ti.i32), self.table_size - 2)
+            f = u - k
+            rho = (1 - f) * self.rho_table[k] + f * self.rho_table[k + 1]
+            g = ((1 - f) * self.grad_table[k] + f * self.grad_table[k + 1]) * n
+        return rho, g
+
+    def solve_density(self, x, num_active, grid) -> None:
+        """One Jacobi iteration of the density constraint on positions x (in place)."""
+        self._kernel_lambda(x, num_active, grid)
+        self._kernel_delta(x, num_active, grid)
+
+    @ti.kernel
+    def xsph(self, x: ti.template(), v: ti.template(), num_active: ti.template(), grid: ti.template()):
+        """XSPH viscosity (Eq. 17): v_i += c sum_j (v_j - v_i) W_ij (m / rho_j)."""
+        h, m = self.h, self.mass
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < num_active[i_env]:
+                acc = ti.Vector.zero(float, 3)
+                for k in range(grid.num_neighbours[i_env, i_p]):
+                    j = grid.neighbours[i_env, i_p, k]
+                    w = _poly6((x[i_env, i_p] - x[i_env, j]).norm_sqr(), h)
+                    acc += (v[i_env, j] - v[i_env, i_p]) * w * m / ti.max(self.density[i_env, j], 1e-6)
+                self.dv[i_env, i_p] = self.params.xsph_c * acc
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < num_active[i_env]:
+                v[i_env, i_p] += self.dv[i_env, i_p]

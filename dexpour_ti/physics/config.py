@@ -1,0 +1,191 @@
+"""Configuration of the particle physics world (frozen dataclasses, SI units)."""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+
+class Liquid(enum.IntEnum):
+    """What the mug contains: rigid proxy spheres (the paper's APA) or Position Based Fluids."""
+
+    PROXY = 1
+    FLUID = 0
+
+
+@dataclass(frozen=True, kw_only=True)
+class MugGeometry:
+    """A thin-walled open cylinder with a bottom, standing on its bottom face in its own frame.
+
+    The mug frame's origin is the centre of the outer bottom face, z along the axis.
+    """
+
+    outer_radius: float = 0.042
+    """Outer radius [m] (the paper: 8.4 cm diameter)."""
+    height: float = 0.18
+    """Outer height [m]."""
+    wall_thickness: float = 0.003
+    """Side wall thickness [m]."""
+    bottom_thickness: float = 0.005
+    """Bottom thickness [m]."""
+    material_density: float = 1200.0
+    """[kg/m^3]; 1200 is acrylic (PMMA 1180): a 0.19 kg mug. Ceramic (about 2300) is twice that."""
+
+    def __post_init__(self) -> None:
+        if not (0 < self.wall_thickness < self.outer_radius and 0 < self.bottom_thickness < self.height):
+            raise ValueError(f"impossible mug geometry: {self}")
+
+    @property
+    def inner_radius(self) -> float:
+        return self.outer_radius - self.wall_thickness
+
+    @property
+    def inner_height(self) -> float:
+        """Depth of the cavity [m]."""
+        return self.height - self.bottom_thickness
+
+    @property
+    def capacity(self) -> float:
+        """Cavity volume [m^3]."""
+        return math.pi * self.inner_radius**2 * self.inner_height
+
+    def mass_properties(self) -> tuple[float, tuple[float, float, float], float]:
+        """(mass [kg], principal inertia about the centre of mass (Ixx, Iyy, Izz) [kg m^2], COM height [m]).
+
+        Exact for the solid: outer cylinder minus the cavity cylinder.
+        """
+        rho, R, H = self.material_density, self.outer_radius, self.height
+        r, t = self.inner_radius, self.bottom_thickness
+        h = H - t
+        m_o, m_i = rho * math.pi * R**2 * H, rho * math.pi * r**2 * h
+        z_o, z_i = H / 2, t + h / 2
+        m = m_o - m_i
+        zc = (m_o * z_o - m_i * z_i) / m
+        izz = 0.5 * (m_o * R**2 - m_i * r**2)
+        ixx_o = m_o * (3 * R**2 + H**2) / 12 + m_o * (z_o - zc) ** 2
+        ixx_i = m_i * (3 * r**2 + h**2) / 12 + m_i * (z_i - zc) ** 2
+        ixx = ixx_o - ixx_i
+        return m, (ixx, ixx, izz), zc
+
+
+@dataclass(frozen=True, kw_only=True)
+class BowlGeometry:
+    """The target bowl: an open thin-walled cylinder on a solid cylindrical stand from the floor."""
+
+    inner_radius: float = 0.10
+    """[m] (the paper: 20 cm diameter)."""
+    height: float = 0.10
+    """Outer height of the bowl [m] (the paper: 10 cm)."""
+    wall_thickness: float = 0.004
+    rim_height: float = 0.40
+    """Height of the rim above the floor [m] (the paper: 0.4 m elevation)."""
+    stand_radius: float = 0.05
+    """Radius of the solid stand under the bowl [m]."""
+
+    @property
+    def bottom_z(self) -> float:
+        return self.rim_height - self.height
+
+
+@dataclass(frozen=True, kw_only=True)
+class BoxContainer:
+    """An open-top box with thin walls standing on the floor, centred at (cx, cy): for validation scenes."""
+
+    center_xy: tuple[float, float] = (0.0, 0.0)
+    inner_size: tuple[float, float] = (0.1, 0.1)
+    """Inner extent along x and y [m]."""
+    height: float = 0.3
+
+
+@dataclass(frozen=True, kw_only=True)
+class FluidParams:
+    """Position Based Fluids (Macklin & Müller 2013) parameters, normalised as in docs/physics.md."""
+
+    rest_density: float = 1000.0
+    """Density of the liquid [kg/m^3]; a particle's mass is rest_density * spacing^3."""
+    kernel_ratio: float = 1.6
+    """Smoothing length h / particle spacing d."""
+    iterations: int = 2
+    """Density constraint iterations per substep."""
+    relaxation: float = 0.01
+    """CFM epsilon of Eq. 11 as a fraction of S0 = sum |grad C|^2 of an interior lattice particle."""
+    scorr_k: float = 0.1
+    """Artificial pressure strength (Eq. 13), as a fraction of 1/S0."""
+    scorr_n: int = 4
+    scorr_dq: float = 0.2
+    """Delta q of Eq. 13 as a fraction of h."""
+    xsph_c: float = 0.01
+    """XSPH viscosity (Eq. 17)."""
+    max_neighbours: int = 64
+    """Capacity of each particle's neighbour list; overflow is counted per env, never silent."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class WorldConfig:
+    """Everything that sizes and parameterises a batched world."""
+
+    num_envs: int = 1
+    max_particles: int = 0
+    """Capacity of the particle arrays per env (fluid or proxy spheres)."""
+    liquid: Liquid = Liquid.FLUID
+    particle_spacing: float = 0.0073
+    """Fluid particle spacing d [m] (the particle radius is d/2)."""
+    proxy_radius: float = 0.01
+    """Radius of a proxy sphere [m]."""
+    ctrl_dt: float = 1.0 / 60.0
+    """Control period [s]: one `step()`."""
+    substeps: int = 16
+    """Substeps per control period (Small Steps, Macklin et al. 2019)."""
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    static_friction: float = 1.0
+    dynamic_friction: float = 0.8
+    particle_friction: float = 0.1
+    """Coulomb friction of fluid particles against walls (proxy spheres use static/dynamic_friction)."""
+    mug: MugGeometry | None = field(default_factory=MugGeometry)
+    bowl: BowlGeometry | None = None
+    box: BoxContainer | None = None
+    floor_tilt: float = 0.0
+    """Initial tilt of every env's floor about the world y axis [rad]; World.set_floor_tilt() sets it per env."""
+    fluid: FluidParams = field(default_factory=FluidParams)
+    max_robot_spheres: int = 0
+    """Capacity of the robot coupling interface (moving collision spheres per env)."""
+    mug_contact_points: int = 24
+    """Points per ring on the mug's bottom and top rims used for mug vs static contact."""
+    world_half_extent: float = 3.0
+    """An env is flagged as blown up when anything leaves |x|, |y| < this or z outside [-0.5, this] [m]."""
+    max_speed: float = 20.0
+    """An env is flagged as blown up when a particle or the mug moves faster [m/s]."""
+    particle_speed_cap: float = 0.0
+    """Clamp particle speeds to this [m/s] (0: one particle radius per substep; prevents tunnelling)."""
+
+    def __post_init__(self) -> None:
+        if self.num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
+        if self.max_particles < 0 or self.max_robot_spheres < 0:
+            raise ValueError("capacities must be >= 0")
+        if self.substeps < 1 or self.ctrl_dt <= 0:
+            raise ValueError("ctrl_dt must be > 0 and substeps >= 1")
+        if not 0 <= self.dynamic_friction <= self.static_friction:
+            raise ValueError("need 0 <= dynamic_friction <= static_friction")
+
+    @property
+    def dt(self) -> float:
+        """Substep length h [s]."""
+        return self.ctrl_dt / self.substeps
+
+    @property
+    def particle_radius(self) -> float:
+        """Contact radius of a particle of the configured liquid [m]."""
+        return self.particle_spacing / 2 if self.liquid == Liquid.FLUID else self.proxy_radius
+
+    @property
+    def kernel_radius(self) -> float:
+        """SPH smoothing length h [m]."""
+        return self.fluid.kernel_ratio * self.particle_spacing
+
+    @property
+    def speed_cap(self) -> float:
+        if self.particle_speed_cap > 0:
+            return self.particle_speed_cap
+        return self.particle_radius / self.dt

@@ -1,0 +1,102 @@
+"""Per-env hashed neighbour search with fixed-capacity neighbour lists that count overflow.
+
+Each env has its own hash table (env-local coordinates: no float precision lost to env offsets).
+Cells of size `cell_size` hash into `table_size` slots; a counting sort (serial within an env,
+parallel over envs) orders the particles by slot, so that the neighbour lists, and every sum over
+them, come out in the same order on every run: the simulation is deterministic on the CPU.
+A hash collision brings foreign cells' particles into a slot; they are rejected by comparing cells.
+When a particle has more than `max_neighbours` neighbours, the extra ones are counted in
+`overflow[env]` (and reported by the world) rather than silently dropped.
+"""
+
+import taichi as ti
+
+
+def _next_pow2(n: int) -> int:
+    p = 1
+    while p < n:
+        p *= 2
+    return p
+
+
+@ti.func
+def _hash(c, mask):
+    h = (ti.cast(c[0], ti.u32) * ti.u32(73856093)) ^ (ti.cast(c[1], ti.u32) * ti.u32(19349663)) ^ (
+        ti.cast(c[2], ti.u32) * ti.u32(83492791)
+    )
+    return ti.cast(h & ti.u32(mask), ti.i32)
+
+
+@ti.data_oriented
+class NeighbourGrid:
+    """Neighbour lists of up to `capacity` particles in each of `num_envs` envs.
+
+    Args:
+        num_envs: batch size.
+        capacity: particles per env.
+        cell_size: grid cell edge [m]; neighbours are pairs closer than this.
+        max_neighbours: neighbour list capacity per particle.
+    """
+
+    def __init__(self, num_envs: int, capacity: int, cell_size: float, max_neighbours: int) -> None:
+        self.num_envs = num_envs
+        self.capacity = max(capacity, 1)
+        self.cell_size = cell_size
+        self.max_neighbours = max_neighbours
+        self.table_size = _next_pow2(max(2 * self.capacity, 64))
+        self.slot_count = ti.field(ti.i32, shape=(num_envs, self.table_size))
+        self.slot_start = ti.field(ti.i32, shape=(num_envs, self.table_size))
+        self.sorted_index = ti.field(ti.i32, shape=(num_envs, self.capacity))
+        self.cell = ti.Vector.field(3, ti.i32, shape=(num_envs, self.capacity))
+        self.slot = ti.field(ti.i32, shape=(num_envs, self.capacity))
+        self.num_neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity))
+        self.neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity, max_neighbours))
+        self.overflow = ti.field(ti.i32, shape=num_envs)
+
+    @ti.kernel
+    def build(self, x: ti.template(), num_active: ti.template()):
+        """Neighbour lists of the positions x[env, i], i < num_active[env]."""
+        inv = 1.0 / self.cell_size
+        mask = self.table_size - 1
+        for i_env in range(self.num_envs):
+            n = num_active[i_env]
+            for k in range(self.table_size):
+                self.slot_count[i_env, k] = 0
+            for i_p in range(n):
+                c = ti.floor(x[i_env, i_p] * inv, ti.i32)
+                s = _hash(c, mask)
+                self.cell[i_env, i_p] = c
+                self.slot[i_env, i_p] = s
+                self.slot_count[i_env, s] += 1
+            acc = 0
+            for k in range(self.table_size):
+                self.slot_start[i_env, k] = acc
+                acc += self.slot_count[i_env, k]
+                self.slot_count[i_env, k] = 0
+            for i_p in range(n):
+                s = self.slot[i_env, i_p]
+                self.sorted_index[i_env, self.slot_start[i_env, s] + self.slot_count[i_env, s]] = i_p
+                self.slot_count[i_env, s] += 1
+            self.overflow[i_env] = 0
+        r2 = self.cell_size * self.cell_size
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < num_active[i_env]:
+                count = 0
+                dropped = 0
+                c0 = self.cell[i_env, i_p]
+                xi = x[i_env, i_p]
+                for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
+                    c = c0 + off
+                    s = _hash(c, mask)
+                    for k in range(self.slot_start[i_env, s], self.slot_start[i_env, s] + self.slot_count[i_env, s]):
+                        j = self.sorted_index[i_env, k]
+                        if j != i_p and (self.cell[i_env, j] == c).all():
+                            if (x[i_env, j] - xi).norm_sqr() < r2:
+                                if count < self.max_neighbours:
+                                    self.neighbours[i_env, i_p, count] = j
+                                    count += 1
+                                else:
+                                    dropped += 1
+                self.num_neighbours[i_env, i_p] = count
+                if dropped > 0:
+                    ti.atomic_add(self.overflow[i_env], dropped)

@@ -1,0 +1,741 @@
+"""The batched world: particles (PBF fluid or proxy spheres), the mug rigid body, static shapes and
+the robot coupling interface, advanced by one XPBD-style solver. Design: docs/physics.md.
+
+Every field has the env axis first; one `step()` advances all envs by `ctrl_dt` in `substeps`
+substeps. Per substep: predict (gravity, symplectic Euler) -> neighbour lists -> `iterations` x
+[liquid constraint (PBF density or sphere contacts), particles vs static shapes, particles vs mug
+(two-way), robot spheres vs particles and mug, mug vs static shapes] -> velocities from positions ->
+XSPH. All sums that feed back into the state run in a fixed order (deterministic on the CPU).
+"""
+
+import math
+
+import numpy as np
+import taichi as ti
+
+from dexpour_ti.fluid.pbf import PBFSolver
+from dexpour_ti.fluid.proxy_spheres import ProxySphereSolver, positional_friction
+from dexpour_ti.physics import math3d, sdf
+from dexpour_ti.physics.config import Liquid, WorldConfig
+from dexpour_ti.physics.grid import NeighbourGrid
+
+vec3 = ti.types.vector(3, float)
+vec4 = ti.types.vector(4, float)
+
+
+@ti.data_oriented
+class World:
+    """`num_envs` independent worlds in one set of fields. Build with dexpour_ti.physics.scene."""
+
+    def __init__(self, cfg: WorldConfig) -> None:
+        self.cfg = cfg
+        B = self.num_envs = cfg.num_envs
+        N = self.capacity = max(cfg.max_particles, 1)
+        S = self.num_robot_spheres = max(cfg.max_robot_spheres, 1)
+        self.fluid_mode = cfg.liquid == Liquid.FLUID
+        self.h = cfg.dt
+        self.iterations = max(cfg.fluid.iterations if self.fluid_mode else 2, 1)
+        self.radius = cfg.particle_radius
+        # particles
+        self.x = ti.Vector.field(3, float, shape=(B, N))
+        self.x_prev = ti.Vector.field(3, float, shape=(B, N))
+        self.v = ti.Vector.field(3, float, shape=(B, N))
+        self.num_active = ti.field(ti.i32, shape=B)
+        self.particle_mass = ti.field(float, shape=B)
+        self.side_mug = ti.field(ti.i8, shape=(B, N))
+        self.side_bowl = ti.field(ti.i8, shape=(B, N))
+        self.p_imp_lin = ti.Vector.field(3, float, shape=(B, N))  # impulse of particle i on the mug
+        self.p_imp_ang = ti.Vector.field(3, float, shape=(B, N))
+        # mug rigid body (pose of its centre of mass; the mug frame sits com_offset below it)
+        self.has_mug = cfg.mug is not None
+        mug = cfg.mug
+        if mug is not None:
+            self.mug_mass, inertia, self.mug_com_height = mug.mass_properties()
+            self.mug_inv_inertia = tuple(1.0 / i for i in inertia)
+            self.mug_dims = (mug.inner_radius, mug.outer_radius, mug.height, mug.bottom_thickness)
+        else:
+            self.mug_mass, self.mug_inv_inertia, self.mug_com_height = 1.0, (1.0, 1.0, 1.0), 0.0
+            self.mug_dims = (0.01, 0.02, 0.02, 0.005)
+        self.mug_com = ti.Vector.field(3, float, shape=B)
+        self.mug_com_prev = ti.Vector.field(3, float, shape=B)
+        self.mug_quat = ti.Vector.field(4, float, shape=B)
+        self.mug_quat_prev = ti.Vector.field(4, float, shape=B)
+        self.mug_vel = ti.Vector.field(3, float, shape=B)
+        self.mug_omega = ti.Vector.field(3, float, shape=B)
+        self.mug_kinematic = ti.field(ti.i32, shape=B)
+        self.kin_com = ti.Vector.field(3, float, shape=(B, 2))  # start and target of a kinematic step
+        self.kin_quat = ti.Vector.field(4, float, shape=(B, 2))
+        self.mug_static_imp = ti.Vector.field(3, float, shape=B)  # sum of static contact impulses P
+        self.mug_static_force = ti.Vector.field(3, float, shape=B)  # mean over the last step [N]
+        K = cfg.mug_contact_points
+        self.num_mug_points = 3 * K
+        self.mug_points = ti.Vector.field(3, float, shape=self.num_mug_points)  # in the body (COM) frame
+        r_in, r_out, height, _ = self.mug_dims
+        ang = 2 * math.pi * np.arange(K) / K
+        ring = lambda r, z: np.stack([r * np.cos(ang), r * np.sin(ang), np.full(K, z - self.mug_com_height)], 1)
+        self.mug_points.from_numpy(
+            np.concatenate([ring(r_out, 0.0), ring(r_out, height), ring(r_in, height)]).astype(np.float32)
+        )
+        # statics
+        self.floor_normal = ti.Vector.field(3, float, shape=B)  # per env: tilted floors for validation
+        self.has_bowl = cfg.bowl is not None
+        self.bowl_pos = ti.Vector.field(3, float, shape=B)  # centre of the stand's foot on the floor
+        self.has_box = cfg.box is not None
+        if cfg.box is not None:
+            cx, cy = cfg.box.center_xy
+            sx, sy = cfg.box.inner_size
+            self.box_lo, self.box_hi = (cx - sx / 2, cy - sy / 2), (cx + sx / 2, cy + sy / 2)
+            self.box_height = cfg.box.height
+        else:
+            self.box_lo, self.box_hi, self.box_height = (0.0, 0.0), (0.0, 0.0), 0.0
+        # robot coupling interface
+        self.rs_pos = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_pos_prev = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_radius = ti.field(float, shape=(B, S))
+        self.rs_inv_mass = ti.field(float, shape=(B, S))
+        self.rs_imp = ti.Vector.field(3, float, shape=(B, S))  # impulse on the sphere, this step
+        self.rs_mug_normal_imp = ti.field(float, shape=(B, S))
+        self.rs_mug_lin = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_mug_ang = ti.Vector.field(3, float, shape=(B, S))
+        self.p_rs_index = ti.field(ti.i32, shape=(B, N))
+        self.p_rs_imp = ti.Vector.field(3, float, shape=(B, N))
+        # health and accounting
+        self.blown_up = ti.field(ti.i32, shape=B)
+        self.count_in_mug = ti.field(ti.i32, shape=B)
+        self.count_in_bowl = ti.field(ti.i32, shape=B)
+        # the liquid
+        if self.fluid_mode:
+            self.pbf = PBFSolver(B, N, cfg.particle_spacing, cfg.fluid)
+            cell, max_nb = self.pbf.h, cfg.fluid.max_neighbours
+        else:
+            self.proxy = ProxySphereSolver(B, N, cfg.proxy_radius, cfg.static_friction, cfg.dynamic_friction)
+            cell, max_nb = 2.0 * cfg.proxy_radius * 1.01, 32
+        self.grid = NeighbourGrid(B, N, cell, max_nb)
+        self.mu_p_s = cfg.particle_friction if self.fluid_mode else cfg.static_friction
+        self.mu_p_k = cfg.particle_friction if self.fluid_mode else cfg.dynamic_friction
+        self.time = 0.0
+        self._init_state()
+
+    # ================================================================== helpers (ti.func)
+    @ti.func
+    def _mug_rot(self, i_env):
+        return math3d.quat_to_mat(self.mug_quat[i_env])
+
+    @ti.func
+    def _mug_inv_inertia_world(self, rot):
+        d = ti.Matrix([[self.mug_inv_inertia[0], 0.0, 0.0], [0.0, self.mug_inv_inertia[1], 0.0],
+                       [0.0, 0.0, self.mug_inv_inertia[2]]])
+        return rot @ d @ rot.transpose()
+
+    @ti.func
+    def _mug_w(self, i_env, r, n, inv_i):
+        """Generalised inverse mass of the mug at arm r along n (Müller et al. 2020, Eq. 2); 0 if kinematic."""
+        w = 0.0
+        if self.mug_kinematic[i_env] == 0:
+            rn = r.cross(n)
+            w = 1.0 / self.mug_mass + rn.dot(inv_i @ rn)
+        return w
+
+    @ti.func
+    def _to_mug(self, i_env, p, rot):
+        """World point -> mug frame (origin at the outer bottom centre)."""
+        return rot.transpose() @ (p - self.mug_com[i_env]) + ti.Vector([0.0, 0.0, self.mug_com_height])
+
+    @ti.func
+    def _mug_point_prev(self, i_env, p, rot):
+        """Where the material point of the mug now at world p was at the start of the substep."""
+        rot_prev = math3d.quat_to_mat(self.mug_quat_prev[i_env])
+        return self.mug_com_prev[i_env] + rot_prev @ (rot.transpose() @ (p - self.mug_com[i_env]))
+
+    @ti.func
+    def _apply_mug_impulse(self, i_env, lin, ang, inv_i):
+        """Apply a position-level impulse (linear P, angular r x P) to the mug (Müller et al. 2020, Eqs. 6-9)."""
+        self.mug_com[i_env] += lin / self.mug_mass
+        self.mug_quat[i_env] = math3d.quat_apply_rotation(self.mug_quat[i_env], inv_i @ ang)
+
+    @ti.func
+    def _static_sdf(self, i_env, p, which: ti.template()):
+        """Static shape number `which` (0 floor, 1 stand, 2 bowl solid): (d, n)."""
+        d, n = 1e9, ti.Vector([0.0, 0.0, 1.0])
+        if ti.static(which == 0):
+            d, n = sdf.plane_sdf(p, self.floor_normal[i_env])
+        if ti.static(which == 1 and self.has_bowl):
+            b = self.cfg.bowl
+            d, n = sdf.cylinder_sdf(p - self.bowl_pos[i_env], b.stand_radius, b.bottom_z)
+        if ti.static(which == 2 and self.has_bowl):
+            b = self.cfg.bowl
+            q = p - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b.bottom_z])
+            d, n = sdf.cup_sdf(q, b.inner_radius, b.inner_radius + b.wall_thickness, b.height, b.wall_thickness)
+        return d, n
+
+    # ================================================================== kernels
+    @ti.kernel
+    def _kernel_begin_step(self):
+        for i_env in range(self.num_envs):
+            self.mug_static_imp[i_env] = ti.Vector.zero(float, 3)
+            self.kin_com[i_env, 0] = self.mug_com[i_env]
+            self.kin_quat[i_env, 0] = self.mug_quat[i_env]
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
+            self.rs_imp[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_mug_normal_imp[i_env, i_s] = 0.0
+
+    @ti.kernel
+    def _kernel_predict(self, alpha: float):
+        h = self.h
+        g = ti.Vector(self.cfg.gravity)
+        cap = self.cfg.speed_cap
+        r_in, r_out, height, bottom = self.mug_dims
+        for i_env in range(self.num_envs):
+            self.mug_com_prev[i_env] = self.mug_com[i_env]
+            self.mug_quat_prev[i_env] = self.mug_quat[i_env]
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < self.num_active[i_env] and self.blown_up[i_env] == 0:
+                xi = self.x[i_env, i_p]
+                if ti.static(self.has_mug):
+                    rot = self._mug_rot(i_env)
+                    self.side_mug[i_env, i_p] = ti.cast(
+                        sdf.cup_is_inside(self._to_mug(i_env, xi, rot), r_in, r_out, height, bottom), ti.i8)
+                if ti.static(self.has_bowl):
+                    b = self.cfg.bowl
+                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b.bottom_z])
+                    self.side_bowl[i_env, i_p] = ti.cast(
+                        sdf.cup_is_inside(q, b.inner_radius, b.inner_radius + b.wall_thickness, b.height,
+                                          b.wall_thickness), ti.i8)
+                vi = self.v[i_env, i_p] + h * g
+                s = vi.norm()
+                if s > cap:
+                    vi *= cap / s
+                self.v[i_env, i_p] = vi
+                self.x_prev[i_env, i_p] = xi
+                self.x[i_env, i_p] = xi + h * vi
+        for i_env in range(self.num_envs):
+            if ti.static(self.has_mug):
+                if self.blown_up[i_env] == 0:
+                    if self.mug_kinematic[i_env] == 1:
+                        c0, c1 = self.kin_com[i_env, 0], self.kin_com[i_env, 1]
+                        self.mug_com[i_env] = c0 + alpha * (c1 - c0)
+                        self.mug_quat[i_env] = math3d.quat_slerp(self.kin_quat[i_env, 0], self.kin_quat[i_env, 1], alpha)
+                    else:
+                        self.mug_vel[i_env] += h * g
+                        rot = self._mug_rot(i_env)
+                        inv_i = self._mug_inv_inertia_world(rot)
+                        inertia = inv_i.inverse()
+                        w = self.mug_omega[i_env]
+                        w += h * (inv_i @ (-w.cross(inertia @ w)))  # gyroscopic term
+                        self.mug_omega[i_env] = w
+                        self.mug_com[i_env] += h * self.mug_vel[i_env]
+                        self.mug_quat[i_env] = math3d.quat_integrate(self.mug_quat[i_env], w, h)
+
+    @ti.kernel
+    def _kernel_particle_statics(self):
+        """Particles vs floor, box walls, bowl stand and bowl (static, full correction to the particle)."""
+        r = self.radius
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < self.num_active[i_env]:
+                for which in ti.static(range(3)):
+                    xi = self.x[i_env, i_p]
+                    d, n = self._static_sdf(i_env, xi, which)
+                    if ti.static(which == 2 and self.has_bowl):
+                        if self.side_bowl[i_env, i_p] == 1:
+                            b = self.cfg.bowl
+                            q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b.bottom_z])
+                            d, n = sdf.cup_cavity_sdf(q, b.inner_radius, b.inner_radius + b.wall_thickness,
+                                                      b.height, b.wall_thickness)
+                    if d < r:
+                        xi += (r - d) * n
+                        dp = xi - self.x_prev[i_env, i_p]
+                        xi += positional_friction(dp, n, r - d, self.mu_p_s, self.mu_p_k)
+                        self.x[i_env, i_p] = xi
+                if ti.static(self.has_box):
+                    xi = self.x[i_env, i_p]
+                    if xi[2] < self.box_height:
+                        d, n = sdf.box_interior_sdf(xi, ti.Vector(self.box_lo), ti.Vector(self.box_hi))
+                        if d < r:
+                            xi += (r - d) * n
+                            dp = xi - self.x_prev[i_env, i_p]
+                            xi += positional_friction(dp, n, r - d, self.mu_p_s, self.mu_p_k)
+                            self.x[i_env, i_p] = xi
+
+    @ti.kernel
+    def _kernel_boundary_density(self):
+        """For PBF: the density and gradient that every wall within h adds at each fluid particle."""
+        r_in, r_out, height, bottom = self.mug_dims
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < self.num_active[i_env]:
+                xi = self.x[i_env, i_p]
+                rho = 0.0
+                grad = ti.Vector.zero(float, 3)
+                grad_mug = ti.Vector.zero(float, 3)
+                for which in ti.static(range(2)):  # floor, stand
+                    d, n = self._static_sdf(i_env, xi, which)
+                    r_, g_ = self.pbf.wall(d, n)
+                    rho += r_
+                    grad += g_
+                if ti.static(self.has_box):
+                    if xi[2] < self.box_height:
+                        for ax in ti.static(range(2)):
+                            e = ti.Vector([1.0 if ax == 0 else 0.0, 1.0 if ax == 1 else 0.0, 0.0])
+                            r1, g1 = self.pbf.wall(xi[ax] - self.box_lo[ax], e)
+                            r2, g2 = self.pbf.wall(self.box_hi[ax] - xi[ax], -e)
+                            rho += r1 + r2
+                            grad += g1 + g2
+                if ti.static(self.has_mug):
+                    rot = self._mug_rot(i_env)
+                    local = self._to_mug(i_env, xi, rot)
+                    if self.side_mug[i_env, i_p] == 1 and local[2] < height:
+                        rho_l, e = sdf._radial(local)
+                        r1, g1 = self.pbf.wall(r_in - rho_l, rot @ (-e))
+                        r2, g2 = self.pbf.wall(local[2] - bottom, rot @ ti.Vector([0.0, 0.0, 1.0]))
+                        rho += r1 + r2
+                        grad_mug += g1 + g2
+                    else:
+                        d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
+                        r1, g1 = self.pbf.wall(d, rot @ n)
+                        rho += r1
+                        grad_mug += g1
+                    grad += grad_mug
+                    self.pbf.boundary_grad_mug[i_env, i_p] = grad_mug
+                if ti.static(self.has_bowl):
+                    b = self.cfg.bowl
+                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b.bottom_z])
+                    if self.side_bowl[i_env, i_p] == 1 and q[2] < b.height:
+                        rho_l, e = sdf._radial(q)
+                        r1, g1 = self.pbf.wall(b.inner_radius - rho_l, -e)
+                        r2, g2 = self.pbf.wall(q[2] - b.wall_thickness, ti.Vector([0.0, 0.0, 1.0]))
+                        rho += r1 + r2
+                        grad += g1 + g2
+                    else:
+                        d, n = self._static_sdf(i_env, xi, 2)
+                        r1, g1 = self.pbf.wall(d, n)
+                        rho += r1
+                        grad += g1
+                self.pbf.boundary_rho[i_env, i_p] = rho
+                self.pbf.boundary_grad[i_env, i_p] = grad
+
+    @ti.kernel
+    def _kernel_particle_mug(self):
+        """Particles vs the mug, two-way: the particle moves now, its impulse on the mug is stored."""
+        r = self.radius
+        r_in, r_out, height, bottom = self.mug_dims
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            lin = ti.Vector.zero(float, 3)
+            ang = ti.Vector.zero(float, 3)
+            if i_p < self.num_active[i_env]:
+                rot = self._mug_rot(i_env)
+                xi = self.x[i_env, i_p]
+                if ti.static(self.fluid_mode):  # reaction of the mug walls' share of the PBF pressure
+                    lin = -self.particle_mass[i_env] * self.pbf.dx_mug[i_env, i_p]
+                    ang = (xi - self.mug_com[i_env]).cross(lin)
+                local = self._to_mug(i_env, xi, rot)
+                d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
+                if self.side_mug[i_env, i_p] == 1:
+                    d, n = sdf.cup_cavity_sdf(local, r_in, r_out, height, bottom)
+                if d < r:
+                    nw = rot @ n
+                    pc = xi - d * nw
+                    arm = pc - self.mug_com[i_env]
+                    inv_i = self._mug_inv_inertia_world(rot)
+                    w_p = 1.0 / self.particle_mass[i_env]
+                    w_m = self._mug_w(i_env, arm, nw, inv_i)
+                    dlam = (r - d) / (w_p + w_m)
+                    dp = (xi - self.x_prev[i_env, i_p]) - (pc - self._mug_point_prev(i_env, pc, rot))
+                    corr = positional_friction(dp, nw, r - d, self.mu_p_s, self.mu_p_k)
+                    imp = dlam * nw + corr / (w_p + w_m)
+                    self.x[i_env, i_p] = xi + w_p * imp
+                    lin += -imp
+                    ang += arm.cross(-imp)
+            self.p_imp_lin[i_env, i_p] = lin
+            self.p_imp_ang[i_env, i_p] = ang
+
+    @ti.kernel
+    def _kernel_apply_particle_impulses(self):
+        """Serial per env (fixed order): sum the particles' impulses and apply them to the mug."""
+        for i_env in range(self.num_envs):
+            if self.mug_kinematic[i_env] == 0:
+                lin = ti.Vector.zero(float, 3)
+                ang = ti.Vector.zero(float, 3)
+                for i_p in range(self.num_active[i_env]):
+                    lin += self.p_imp_lin[i_env, i_p]
+                    ang += self.p_imp_ang[i_env, i_p]
+                for i_s in range(self.num_robot_spheres):
+                    lin += self.rs_mug_lin[i_env, i_s]
+                    ang += self.rs_mug_ang[i_env, i_s]
+                inv_i = self._mug_inv_inertia_world(self._mug_rot(i_env))
+                self._apply_mug_impulse(i_env, lin, ang, inv_i)
+
+    @ti.kernel
+    def _kernel_mug_statics(self):
+        """Mug rim points vs floor, stand and bowl, serial per env.
+
+        Normal: Jacobi over the penetrating points, averaged. Friction: one patch per static shape, at the
+        impulse-weighted centroid of its contacts, against the patch's total normal impulse, so that
+        the Coulomb cone holds for the body as a whole however many points touch.
+        """
+        mu_s, mu_k = self.cfg.static_friction, self.cfg.dynamic_friction
+        for i_env in range(self.num_envs):
+            if self.mug_kinematic[i_env] == 0 and self.blown_up[i_env] == 0:
+                for which in ti.static(range(3)):
+                    lam = 0.0
+                    centroid = ti.Vector.zero(float, 3)
+                    n_sum = ti.Vector.zero(float, 3)
+                    lin = ti.Vector.zero(float, 3)
+                    ang = ti.Vector.zero(float, 3)
+                    count = 0
+                    rot = self._mug_rot(i_env)
+                    inv_i = self._mug_inv_inertia_world(rot)
+                    for k in range(self.num_mug_points):
+                        arm = rot @ self.mug_points[k]
+                        p = self.mug_com[i_env] + arm
+                        d, n = self._static_sdf(i_env, p, which)
+                        if d < 0:
+                            dl = -d / self._mug_w(i_env, arm, n, inv_i)
+                            lin += dl * n
+                            ang += arm.cross(dl * n)
+                            lam += dl
+                            centroid += dl * p
+                            n_sum += dl * n
+                            count += 1
+                    lam_sum = lam
+                    if count > 0:  # Jacobi, averaged: symmetric in the points (no drift from sweep order)
+                        lam /= count
+                        self._apply_mug_impulse(i_env, lin / count, ang / count, inv_i)
+                        self.mug_static_imp[i_env] += lin / count
+                    if lam > 0:
+                        rot = self._mug_rot(i_env)
+                        inv_i = self._mug_inv_inertia_world(rot)
+                        c = centroid / lam_sum
+                        n = n_sum.normalized()
+                        dp = c - self._mug_point_prev(i_env, c, rot)
+                        dpt = dp - dp.dot(n) * n
+                        t = dpt.norm()
+                        if t > 1e-12:
+                            tdir = dpt / t
+                            arm = c - self.mug_com[i_env]
+                            need = t / self._mug_w(i_env, arm, tdir, inv_i)  # impulse that cancels the slip
+                            mag = need if need <= mu_s * lam else ti.min(mu_k * lam, need)
+                            imp = -mag * tdir
+                            self._apply_mug_impulse(i_env, imp, arm.cross(imp), inv_i)
+                            self.mug_static_imp[i_env] += imp
+
+    @ti.kernel
+    def _kernel_robot_contacts(self):
+        """Robot spheres vs mug and particles (two-way through the spheres' effective inverse mass)."""
+        r_in, r_out, height, bottom = self.mug_dims
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
+            lin = ti.Vector.zero(float, 3)
+            ang = ti.Vector.zero(float, 3)
+            rs = self.rs_radius[i_env, i_s]
+            if ti.static(self.has_mug) and rs > 0:
+                rot = self._mug_rot(i_env)
+                ps = self.rs_pos[i_env, i_s]
+                d, n = sdf.cup_sdf(self._to_mug(i_env, ps, rot), r_in, r_out, height, bottom)
+                if d < rs:
+                    nw = rot @ n
+                    pc = ps - d * nw
+                    arm = pc - self.mug_com[i_env]
+                    inv_i = self._mug_inv_inertia_world(rot)
+                    w_m = self._mug_w(i_env, arm, nw, inv_i)
+                    w_s = self.rs_inv_mass[i_env, i_s]
+                    if w_m + w_s > 0:
+                        dlam = (rs - d) / (w_m + w_s)
+                        dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self._mug_point_prev(i_env, pc, rot))
+                        corr = positional_friction(dp, nw, rs - d, self.cfg.static_friction, self.cfg.dynamic_friction)
+                        imp = dlam * nw + corr / (w_m + w_s)  # on the sphere
+                        lin = -imp
+                        ang = arm.cross(-imp)
+                        self.rs_imp[i_env, i_s] += imp
+                        self.rs_mug_normal_imp[i_env, i_s] += dlam
+            self.rs_mug_lin[i_env, i_s] = lin
+            self.rs_mug_ang[i_env, i_s] = ang
+
+    @ti.kernel
+    def _kernel_robot_particles(self):
+        """Particles pushed out of robot spheres; impulses kept per particle, summed per env in order."""
+        r = self.radius
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            best = -1
+            imp = ti.Vector.zero(float, 3)
+            if i_p < self.num_active[i_env]:
+                xi = self.x[i_env, i_p]
+                w_p = 1.0 / self.particle_mass[i_env]
+                for i_s in range(self.num_robot_spheres):
+                    rs = self.rs_radius[i_env, i_s]
+                    if rs > 0:
+                        dvec = xi - self.rs_pos[i_env, i_s]
+                        dist = dvec.norm()
+                        if 1e-9 < dist < r + rs:
+                            n = dvec / dist
+                            w_s = self.rs_inv_mass[i_env, i_s]
+                            dlam = (r + rs - dist) / (w_p + w_s)
+                            xi += w_p * dlam * n
+                            imp = -dlam * n
+                            best = i_s
+                self.x[i_env, i_p] = xi
+            self.p_rs_index[i_env, i_p] = best
+            self.p_rs_imp[i_env, i_p] = imp
+        for i_env in range(self.num_envs):
+            for i_p in range(self.num_active[i_env]):
+                i_s = self.p_rs_index[i_env, i_p]
+                if i_s >= 0:
+                    self.rs_imp[i_env, i_s] += self.p_rs_imp[i_env, i_p]
+
+    @ti.kernel
+    def _kernel_velocities(self):
+        inv_h = 1.0 / self.h
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < self.num_active[i_env] and self.blown_up[i_env] == 0:
+                # v = (x - x_prev) / h, written as v_pred + (constraint correction) / h: the same value,
+                # but exact (no float32 cancellation) for a particle that no constraint touched
+                x_pred = self.x_prev[i_env, i_p] + self.h * self.v[i_env, i_p]
+                self.v[i_env, i_p] += (self.x[i_env, i_p] - x_pred) * inv_h
+        for i_env in range(self.num_envs):
+            if ti.static(self.has_mug):
+                if self.blown_up[i_env] == 0:
+                    self.mug_vel[i_env] = (self.mug_com[i_env] - self.mug_com_prev[i_env]) * inv_h
+                    self.mug_omega[i_env] = math3d.quat_angular_velocity(
+                        self.mug_quat[i_env], self.mug_quat_prev[i_env], self.h)
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
+            self.rs_pos_prev[i_env, i_s] = self.rs_pos[i_env, i_s]
+
+    @ti.kernel
+    def _kernel_end_step(self, inv_force_scale: float):
+        """Mean static force on the mug, per-env health check and liquid accounting."""
+        lim = self.cfg.world_half_extent
+        vmax = self.cfg.max_speed
+        r_in, r_out, height, bottom = self.mug_dims
+        for i_env in range(self.num_envs):
+            self.mug_static_force[i_env] = self.mug_static_imp[i_env] * inv_force_scale
+            self.count_in_mug[i_env] = 0
+            self.count_in_bowl[i_env] = 0
+            c = self.mug_com[i_env]
+            ok = True
+            if ti.static(self.has_mug):
+                ok = ti.abs(c[0]) < lim and ti.abs(c[1]) < lim and -0.5 < c[2] < lim
+                ok = ok and self.mug_vel[i_env].norm() < vmax and self.mug_omega[i_env].norm() < 100.0 * vmax
+            if not ok:
+                self.blown_up[i_env] = 1
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < self.num_active[i_env]:
+                xi = self.x[i_env, i_p]
+                ok = ti.abs(xi[0]) < lim and ti.abs(xi[1]) < lim and -0.5 < xi[2] < lim
+                ok = ok and self.v[i_env, i_p].norm() < vmax  # false for NaN too
+                if not ok:
+                    self.blown_up[i_env] = 1
+                if ti.static(self.has_mug):
+                    q = self._to_mug(i_env, xi, self._mug_rot(i_env))
+                    if q[0] * q[0] + q[1] * q[1] < r_in * r_in and bottom <= q[2] <= height:
+                        ti.atomic_add(self.count_in_mug[i_env], 1)
+                if ti.static(self.has_bowl):
+                    b = self.cfg.bowl
+                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b.bottom_z])
+                    if q[0] * q[0] + q[1] * q[1] < b.inner_radius**2 and b.wall_thickness <= q[2] <= b.height:
+                        ti.atomic_add(self.count_in_bowl[i_env], 1)
+
+    # ================================================================== stepping
+    def step(self, substep_callback=None) -> None:
+        """Advance every env by ctrl_dt. `substep_callback(k)` may move the robot spheres before substep k."""
+        n_sub = self.cfg.substeps
+        self._kernel_begin_step()
+        for k in range(n_sub):
+            self._kernel_predict((k + 1) / n_sub)
+            if substep_callback is not None:
+                substep_callback(k)
+            self.grid.build(self.x, self.num_active)
+            for _ in range(self.iterations):
+                if self.fluid_mode:
+                    self._kernel_boundary_density()
+                    self.pbf.solve_density(self.x, self.num_active, self.grid)
+                else:
+                    self.proxy.solve_contacts(self.x, self.x_prev, self.num_active, self.grid)
+                self._kernel_particle_statics()
+                if self.cfg.max_robot_spheres > 0:
+                    self._kernel_robot_particles()
+                    self._kernel_robot_contacts()
+                if self.has_mug:
+                    self._kernel_particle_mug()
+                    self._kernel_apply_particle_impulses()
+                    self._kernel_mug_statics()
+            self._kernel_velocities()
+            if self.fluid_mode and self.cfg.fluid.xsph_c > 0:
+                self.pbf.xsph(self.x, self.v, self.num_active, self.grid)
+        self._kernel_end_step(1.0 / (self.h * self.h * n_sub))
+        self.time += self.cfg.ctrl_dt
+
+    # ================================================================== state in / out
+    def _init_state(self) -> None:
+        B = self.num_envs
+        self.mug_quat.from_numpy(np.tile(np.array([1.0, 0, 0, 0], np.float32), (B, 1)))
+        com = np.zeros((B, 3), np.float32)
+        com[:, 2] = self.mug_com_height
+        self.mug_com.from_numpy(com)
+        self.kin_quat.from_numpy(np.tile(np.array([1.0, 0, 0, 0], np.float32), (B, 2, 1)))
+        mass = getattr(self, "pbf", None).mass if self.fluid_mode else 0.01
+        self.particle_mass.from_numpy(np.full(B, mass, np.float32))
+        self.set_floor_tilt(None, self.cfg.floor_tilt)
+
+    @ti.kernel
+    def _kernel_set_particles(self, ids: ti.types.ndarray(), pos: ti.types.ndarray(), vel: ti.types.ndarray(),
+                              counts: ti.types.ndarray(), mass: ti.types.ndarray()):
+        for k, i_p in ti.ndrange(ids.shape[0], self.capacity):
+            i_env = ids[k]
+            p = ti.Vector.zero(float, 3)
+            u = ti.Vector.zero(float, 3)
+            if i_p < counts[k]:
+                p = ti.Vector([pos[k, i_p, 0], pos[k, i_p, 1], pos[k, i_p, 2]])
+                u = ti.Vector([vel[k, i_p, 0], vel[k, i_p, 1], vel[k, i_p, 2]])
+            self.x[i_env, i_p] = p
+            self.x_prev[i_env, i_p] = p
+            self.v[i_env, i_p] = u
+        for k in range(ids.shape[0]):
+            self.num_active[ids[k]] = counts[k]
+            self.particle_mass[ids[k]] = mass[k]
+            self.blown_up[ids[k]] = 0
+
+    @ti.kernel
+    def _kernel_set_mug(self, ids: ti.types.ndarray(), pos: ti.types.ndarray(), quat: ti.types.ndarray(),
+                        vel: ti.types.ndarray(), omega: ti.types.ndarray(), kinematic: ti.types.ndarray()):
+        for k in range(ids.shape[0]):
+            i_env = ids[k]
+            q = ti.Vector([quat[k, 0], quat[k, 1], quat[k, 2], quat[k, 3]]).normalized()
+            com = ti.Vector([pos[k, 0], pos[k, 1], pos[k, 2]]) + math3d.quat_to_mat(q) @ ti.Vector(
+                [0.0, 0.0, self.mug_com_height])
+            self.mug_com[i_env] = com
+            self.mug_com_prev[i_env] = com
+            self.mug_quat[i_env] = q
+            self.mug_quat_prev[i_env] = q
+            self.mug_vel[i_env] = ti.Vector([vel[k, 0], vel[k, 1], vel[k, 2]])
+            self.mug_omega[i_env] = ti.Vector([omega[k, 0], omega[k, 1], omega[k, 2]])
+            self.mug_kinematic[i_env] = kinematic[k]
+            self.kin_com[i_env, 1] = com
+            self.kin_quat[i_env, 1] = q
+            self.blown_up[i_env] = 0
+
+    @ti.kernel
+    def _kernel_set_kinematic_target(self, ids: ti.types.ndarray(), pos: ti.types.ndarray(), quat: ti.types.ndarray()):
+        for k in range(ids.shape[0]):
+            i_env = ids[k]
+            q = ti.Vector([quat[k, 0], quat[k, 1], quat[k, 2], quat[k, 3]]).normalized()
+            self.kin_com[i_env, 1] = ti.Vector([pos[k, 0], pos[k, 1], pos[k, 2]]) + math3d.quat_to_mat(q) @ ti.Vector(
+                [0.0, 0.0, self.mug_com_height])
+            self.kin_quat[i_env, 1] = q
+
+    def _ids(self, env_ids) -> np.ndarray:
+        ids = np.arange(self.num_envs) if env_ids is None else np.asarray(env_ids, dtype=np.int32).reshape(-1)
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
+            raise ValueError(f"env ids must be in [0, {self.num_envs}), got {ids}")
+        return ids.astype(np.int32)
+
+    def set_particles(self, env_ids, positions: np.ndarray, velocities: np.ndarray | None = None,
+                      counts: np.ndarray | None = None, mass: float | np.ndarray | None = None) -> None:
+        """Set the particles of some envs (others untouched); clears their blow-up flag.
+
+        positions [m]: (len(env_ids), n, 3) env-local; counts (len(env_ids),) active particles per env
+        (default n); mass [kg] per particle (fluid: fixed by the spacing; proxies: any, default 0.01).
+        """
+        ids = self._ids(env_ids)
+        pos = np.asarray(positions, np.float32)
+        if pos.ndim != 3 or pos.shape[0] != len(ids) or pos.shape[2] != 3:
+            raise ValueError(f"positions must have shape ({len(ids)}, n, 3), got {pos.shape}")
+        if pos.shape[1] > self.capacity:
+            raise ValueError(f"{pos.shape[1]} particles per env exceed the world's capacity {self.capacity}")
+        if not np.all(np.isfinite(pos)):
+            raise ValueError("particle positions contain non-finite values")
+        padded = np.zeros((len(ids), self.capacity, 3), np.float32)
+        padded[:, : pos.shape[1]] = pos
+        vel = np.zeros_like(padded)
+        if velocities is not None:
+            vel[:, : pos.shape[1]] = np.asarray(velocities, np.float32)
+        cnt = np.full(len(ids), pos.shape[1], np.int32) if counts is None else np.asarray(counts, np.int32)
+        if self.fluid_mode:
+            if mass is not None and not np.allclose(mass, self.pbf.mass):
+                raise ValueError(f"fluid particle mass is fixed by the spacing: {self.pbf.mass:.3e} kg")
+            m = np.full(len(ids), self.pbf.mass, np.float32)
+        else:
+            m = np.broadcast_to(np.asarray(0.01 if mass is None else mass, np.float32), (len(ids),)).copy()
+            if np.any(m <= 0):
+                raise ValueError("proxy sphere mass must be > 0")
+        self._kernel_set_particles(ids, padded, vel, cnt, m)
+
+    def set_mug_pose(self, env_ids, position, quat=None, velocity=None, omega=None, kinematic=False) -> None:
+        """Place the mug frame (outer bottom centre) at `position` [m] with orientation `quat` (w, x, y, z).
+
+        `kinematic` mugs follow set_mug_target() and are not moved by contacts (infinite mass).
+        """
+        ids = self._ids(env_ids)
+        n = len(ids)
+        pos = np.broadcast_to(np.asarray(position, np.float32), (n, 3)).copy()
+        q = np.broadcast_to(np.asarray([1, 0, 0, 0] if quat is None else quat, np.float32), (n, 4)).copy()
+        v = np.broadcast_to(np.asarray(0.0 if velocity is None else velocity, np.float32), (n, 3)).copy()
+        w = np.broadcast_to(np.asarray(0.0 if omega is None else omega, np.float32), (n, 3)).copy()
+        kin = np.broadcast_to(np.asarray(kinematic, np.int32), (n,)).copy()
+        self._kernel_set_mug(ids, pos, q, v, w, kin)
+
+    def set_mug_target(self, env_ids, position, quat) -> None:
+        """Pose a kinematic mug reaches at the end of the next step (interpolated over the substeps)."""
+        ids = self._ids(env_ids)
+        n = len(ids)
+        pos = np.broadcast_to(np.asarray(position, np.float32), (n, 3)).copy()
+        q = np.broadcast_to(np.asarray(quat, np.float32), (n, 4)).copy()
+        self._kernel_set_kinematic_target(ids, pos, q)
+
+    def set_floor_tilt(self, env_ids, tilt: float | np.ndarray) -> None:
+        """Tilt the floor plane of some envs about the world y axis [rad] (0: level, the task's floor)."""
+        ids = self._ids(env_ids)
+        t = np.broadcast_to(np.asarray(tilt, float), (len(ids),))
+        n = self.floor_normal.to_numpy()
+        n[ids] = np.stack([np.sin(t), np.zeros_like(t), np.cos(t)], axis=1)
+        self.floor_normal.from_numpy(n.astype(np.float32))
+
+    def set_bowl_position(self, env_ids, xy) -> None:
+        """Centre of the bowl's stand on the floor [m] (x, y)."""
+        ids = self._ids(env_ids)
+        pos = self.bowl_pos.to_numpy()
+        pos[ids, :2] = np.asarray(xy, np.float32)
+        pos[ids, 2] = 0.0
+        self.bowl_pos.from_numpy(pos)
+
+    # readers -------------------------------------------------------------------------------
+    def particle_positions(self) -> np.ndarray:
+        """(num_envs, capacity, 3) [m]; entries beyond num_active() are zero."""
+        return self.x.to_numpy()
+
+    def particle_velocities(self) -> np.ndarray:
+        return self.v.to_numpy()
+
+    def num_active_particles(self) -> np.ndarray:
+        return self.num_active.to_numpy()
+
+    def densities(self) -> np.ndarray:
+        """SPH densities [kg/m^3] from the last PBF iteration, (num_envs, capacity)."""
+        if not self.fluid_mode:
+            raise RuntimeError("densities exist only in fluid mode")
+        return self.pbf.density.to_numpy()
+
+    def mug_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position of the mug frame [m] (num_envs, 3), quaternion (w, x, y, z) (num_envs, 4))."""
+        q = self.mug_quat.to_numpy().astype(np.float64)
+        w, x, y, z = q.T
+        axis = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+        return self.mug_com.to_numpy() - self.mug_com_height * axis, q
+
+    def mug_velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """(COM linear velocity [m/s], angular velocity [rad/s]), each (num_envs, 3)."""
+        return self.mug_vel.to_numpy(), self.mug_omega.to_numpy()
+
+    def mug_static_contact_force(self) -> np.ndarray:
+        """Mean force of floor, stand and bowl on the mug over the last step [N], (num_envs, 3)."""
+        return self.mug_static_force.to_numpy()
+
+    def liquid_counts(self) -> dict[str, np.ndarray]:
+        """Per env: particles inside the mug, inside the bowl, and elsewhere (spilled)."""
+        n = self.num_active.to_numpy()
+        in_mug, in_bowl = self.count_in_mug.to_numpy(), self.count_in_bowl.to_numpy()
+        return {"in_mug": in_mug, "in_bowl": in_bowl, "spilled": n - in_mug - in_bowl, "total": n}
+
+    def blown_up_envs(self) -> np.ndarray:
+        """Bool (num_envs,): envs whose state went non-finite, out of bounds or too fast (frozen)."""
+        return self.blown_up.to_numpy().astype(bool)
+
+    def neighbour_overflow(self) -> np.ndarray:
+        """Neighbours dropped at the last substep per env because a list was full (0 when healthy)."""
+        return self.grid.overflow.to_numpy()
