@@ -79,6 +79,9 @@ class World:
         # statics
         self.floor_normal = ti.Vector.field(3, float, shape=B)  # per env: tilted floors for validation
         self.has_bowl = cfg.bowl is not None
+        bw = cfg.bowl
+        self.bowl_dims = (bw.inner_radius, bw.inner_radius + bw.wall_thickness, bw.height, bw.wall_thickness,
+                          bw.bottom_z, bw.stand_radius) if bw is not None else (0.1, 0.11, 0.1, 0.01, 0.3, 0.05)
         self.bowl_pos = ti.Vector.field(3, float, shape=B)  # centre of the stand's foot on the floor
         self.has_box = cfg.box is not None
         if cfg.box is not None:
@@ -154,18 +157,23 @@ class World:
         self.mug_quat[i_env] = math3d.quat_apply_rotation(self.mug_quat[i_env], inv_i @ ang)
 
     @ti.func
+    def _in_box_footprint(self, p):
+        """The box walls act on particles that were inside its footprint (they have no outside)."""
+        return self.box_lo[0] < p[0] < self.box_hi[0] and self.box_lo[1] < p[1] < self.box_hi[1]
+
+    @ti.func
     def _static_sdf(self, i_env, p, which: ti.template()):
         """Static shape number `which` (0 floor, 1 stand, 2 bowl solid): (d, n)."""
         d, n = 1e9, ti.Vector([0.0, 0.0, 1.0])
         if ti.static(which == 0):
             d, n = sdf.plane_sdf(p, self.floor_normal[i_env])
         if ti.static(which == 1 and self.has_bowl):
-            b = self.cfg.bowl
-            d, n = sdf.cylinder_sdf(p - self.bowl_pos[i_env], b.stand_radius, b.bottom_z)
+            b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
+            d, n = sdf.cylinder_sdf(p - self.bowl_pos[i_env], b_sr, b_z)
         if ti.static(which == 2 and self.has_bowl):
-            b = self.cfg.bowl
-            q = p - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b.bottom_z])
-            d, n = sdf.cup_sdf(q, b.inner_radius, b.inner_radius + b.wall_thickness, b.height, b.wall_thickness)
+            b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
+            q = p - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+            d, n = sdf.cup_sdf(q, b_in, b_out, b_h, b_t)
         return d, n
 
     # ================================================================== kernels
@@ -196,11 +204,11 @@ class World:
                     self.side_mug[i_env, i_p] = ti.cast(
                         sdf.cup_is_inside(self._to_mug(i_env, xi, rot), r_in, r_out, height, bottom), ti.i8)
                 if ti.static(self.has_bowl):
-                    b = self.cfg.bowl
-                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b.bottom_z])
+                    b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
+                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
                     self.side_bowl[i_env, i_p] = ti.cast(
-                        sdf.cup_is_inside(q, b.inner_radius, b.inner_radius + b.wall_thickness, b.height,
-                                          b.wall_thickness), ti.i8)
+                        sdf.cup_is_inside(q, b_in, b_out, b_h,
+                                          b_t), ti.i8)
                 vi = self.v[i_env, i_p] + h * g
                 s = vi.norm()
                 if s > cap:
@@ -237,10 +245,10 @@ class World:
                     d, n = self._static_sdf(i_env, xi, which)
                     if ti.static(which == 2 and self.has_bowl):
                         if self.side_bowl[i_env, i_p] == 1:
-                            b = self.cfg.bowl
-                            q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b.bottom_z])
-                            d, n = sdf.cup_cavity_sdf(q, b.inner_radius, b.inner_radius + b.wall_thickness,
-                                                      b.height, b.wall_thickness)
+                            b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
+                            q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+                            d, n = sdf.cup_cavity_sdf(q, b_in, b_out,
+                                                      b_h, b_t)
                     if d < r:
                         xi += (r - d) * n
                         dp = xi - self.x_prev[i_env, i_p]
@@ -248,7 +256,7 @@ class World:
                         self.x[i_env, i_p] = xi
                 if ti.static(self.has_box):
                     xi = self.x[i_env, i_p]
-                    if xi[2] < self.box_height:
+                    if xi[2] < self.box_height and self._in_box_footprint(self.x_prev[i_env, i_p]):
                         d, n = sdf.box_interior_sdf(xi, ti.Vector(self.box_lo), ti.Vector(self.box_hi))
                         if d < r:
                             xi += (r - d) * n
@@ -272,7 +280,7 @@ class World:
                     rho += r_
                     grad += g_
                 if ti.static(self.has_box):
-                    if xi[2] < self.box_height:
+                    if xi[2] < self.box_height and self._in_box_footprint(self.x_prev[i_env, i_p]):
                         for ax in ti.static(range(2)):
                             e = ti.Vector([1.0 if ax == 0 else 0.0, 1.0 if ax == 1 else 0.0, 0.0])
                             r1, g1 = self.pbf.wall(xi[ax] - self.box_lo[ax], e)
@@ -296,12 +304,12 @@ class World:
                     grad += grad_mug
                     self.pbf.boundary_grad_mug[i_env, i_p] = grad_mug
                 if ti.static(self.has_bowl):
-                    b = self.cfg.bowl
-                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b.bottom_z])
-                    if self.side_bowl[i_env, i_p] == 1 and q[2] < b.height:
+                    b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
+                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+                    if self.side_bowl[i_env, i_p] == 1 and q[2] < b_h:
                         rho_l, e = sdf._radial(q)
-                        r1, g1 = self.pbf.wall(b.inner_radius - rho_l, -e)
-                        r2, g2 = self.pbf.wall(q[2] - b.wall_thickness, ti.Vector([0.0, 0.0, 1.0]))
+                        r1, g1 = self.pbf.wall(b_in - rho_l, -e)
+                        r2, g2 = self.pbf.wall(q[2] - b_t, ti.Vector([0.0, 0.0, 1.0]))
                         rho += r1 + r2
                         grad += g1 + g2
                     else:
@@ -526,9 +534,9 @@ class World:
                     if q[0] * q[0] + q[1] * q[1] < r_in * r_in and bottom <= q[2] <= height:
                         ti.atomic_add(self.count_in_mug[i_env], 1)
                 if ti.static(self.has_bowl):
-                    b = self.cfg.bowl
-                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b.bottom_z])
-                    if q[0] * q[0] + q[1] * q[1] < b.inner_radius**2 and b.wall_thickness <= q[2] <= b.height:
+                    b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
+                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+                    if q[0] * q[0] + q[1] * q[1] < b_in**2 and b_t <= q[2] <= b_h:
                         ti.atomic_add(self.count_in_bowl[i_env], 1)
 
     # ================================================================== stepping

@@ -1,0 +1,139 @@
+"""PBF validation against conservation laws and analytic references, in one world of 5 envs:
+
+  env 0: hydrostatic column in a box           env 1: the mug filled to 70 %, standing still
+  env 2: the filled mug carried by a prescribed motion (0.4 m up, 0.3 m sideways in 1.5 s, upright)
+  env 3: the filled mug tilted by a prescribed motion above the bowl
+  env 4: the same tilt with no bowl under it
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dexpour_ti.physics import scene
+from dexpour_ti.physics.config import BowlGeometry, BoxContainer, Liquid, MugGeometry, WorldConfig
+from dexpour_ti.physics.world import World
+
+D = 0.01  # particle spacing [m]
+NX, NZ = 8, 16  # column: NX x NX x NZ particles
+BOX = BoxContainer(center_xy=(-0.6, 0.0), inner_size=(NX * D, NX * D), height=0.4)
+MUG = MugGeometry()
+FILL = 0.7
+STEPS = 180  # 3 s
+POUR_ORIGIN = np.array([0.36, 0.0, 0.52])  # mug frame origin while pouring [m]
+FAR = (1.5, -1.5)  # where the bowl stands when it is not wanted
+
+
+def _min_jerk(s):
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def mug_path(env: int, t: float):
+    """Prescribed pose of the kinematic mug in env 2, 3, 4 at time t [s]."""
+    if env == 2:
+        s = _min_jerk(min(t / 1.5, 1.0))
+        return np.array([0.5, 0.0, 0.0]) + s * np.array([0.0, 0.3, 0.4]), np.array([1.0, 0, 0, 0])
+    angle = np.radians(135.0) * _min_jerk(min(t / 2.0, 1.0))
+    return POUR_ORIGIN, scene.axis_angle_quat((0, 1, 0), angle)
+
+
+@pytest.fixture(scope="module")
+def run():
+    cfg = WorldConfig(num_envs=5, max_particles=NX * NX * NZ, liquid=Liquid.FLUID, particle_spacing=D, mug=MUG,
+                      bowl=BowlGeometry(), box=BOX)
+    world = World(cfg)
+    column = scene.lattice_block((-0.6 - NX * D / 2, -NX * D / 2, 0.0), (-0.6 + NX * D / 2, NX * D / 2, NZ * D), D)
+    cup = scene.fill_cup(MUG, FILL, D)
+    pos = np.zeros((5, len(column), 3))
+    counts = np.array([len(column)] + [len(cup)] * 4)
+    pos[0] = column
+    world.set_mug_pose([0], (0.5, 0.6, 0.0))
+    world.set_bowl_position([0, 1, 2, 4], FAR)
+    world.set_bowl_position([3], (0.5, 0.0))
+    world.set_mug_pose([1], (0.5, 0.0, 0.0))
+    pos[1, : len(cup)] = scene.mug_to_world(cup, (0.5, 0.0, 0.0))
+    for env in (2, 3, 4):
+        p, q = mug_path(env, 0.0)
+        world.set_mug_pose([env], p, q, kinematic=True)
+        pos[env, : len(cup)] = scene.mug_to_world(cup, p, q)
+    world.set_particles(None, pos, counts=counts)
+    dt = cfg.ctrl_dt
+    out = {"force": [], "counts": [], "ke": [], "overflow": 0}
+    for k in range(STEPS):
+        for env in (2, 3, 4):
+            world.set_mug_target([env], *mug_path(env, (k + 1) * dt))
+        world.step()
+        v = world.particle_velocities()
+        out["force"].append(world.mug_static_contact_force()[1].copy())
+        c = world.liquid_counts()
+        out["counts"].append(np.stack([c["in_mug"], c["in_bowl"], c["spilled"], c["total"]], 1))
+        out["ke"].append(0.5 * world.pbf.mass * (v[0] ** 2).sum())
+        out["overflow"] = max(out["overflow"], int(world.neighbour_overflow().max()))
+    out.update(world=world, cup_count=len(cup), column_count=len(column), force=np.array(out["force"]),
+               counts=np.array(out["counts"]), ke=np.array(out["ke"]))
+    return out
+
+
+def test_no_env_blew_up_and_no_neighbour_overflowed(run):
+    assert not run["world"].blown_up_envs().any()
+    assert run["overflow"] == 0
+
+
+def test_hydrostatic_column_density_height_and_settling(run):
+    world = run["world"]
+    n = run["column_count"]
+    x = world.particle_positions()[0, :n]
+    rho = world.densities()[0, :n] / world.pbf.rho0
+    h = world.pbf.h
+    top = np.sort(x[:, 2])[-NX * NX:].mean() + D / 2  # top layer centres + half a spacing
+    lo, hi = np.array(BOX.center_xy) - NX * D / 2, np.array(BOX.center_xy) + NX * D / 2
+    interior = np.all((x[:, :2] > lo + h) & (x[:, :2] < hi - h), axis=1) & (x[:, 2] > h) & (x[:, 2] < top - h)
+    err = np.abs(rho[interior] - 1.0)
+    expected = n * D**3 / (NX * D) ** 2  # volume / area (rest volume per particle = D^3)
+    print(f"hydrostatic: mean |rho/rho0-1| {err.mean():.4f}, max {err.max():.4f} over {interior.sum()} "
+          f"interior particles; surface {top:.4f} m vs V/A {expected:.4f} m; KE {run['ke'][-1]:.2e} J")
+    assert interior.sum() > 50
+    assert err.mean() < 0.015 and err.max() < 0.05
+    assert abs(top - expected) < 0.02 * expected
+    ke = run["ke"]
+    assert ke[-30:].mean() < 0.2 * ke[:30].mean()  # decays towards zero
+
+
+def test_weighing_the_filled_mug(run):
+    world = run["world"]
+    weight = (world.mug_mass + run["cup_count"] * world.pbf.mass) * 9.81
+    fz = run["force"][-60:, 2].mean()  # the last second
+    print(f"floor force {fz:.4f} N, weight {weight:.4f} N")
+    assert abs(fz - weight) < 0.02 * weight
+
+
+def test_still_mug_loses_no_particle(run):
+    c = run["counts"][:, 1]
+    assert np.all(c[:, 0] == run["cup_count"])
+
+
+def test_carried_mug_loses_under_one_percent(run):
+    c = run["counts"][-1, 2]
+    print(f"carried mug: {c[0]} of {run['cup_count']} particles inside")
+    assert c[0] >= 0.99 * run["cup_count"]
+
+
+def test_pouring_into_the_bowl(run):
+    c = run["counts"][-1, 3]
+    print(f"pour: in mug {c[0]}, in bowl {c[1]}, spilled {c[2]} of {c[3]}")
+    assert c[1] >= 0.9 * run["cup_count"]
+    assert c[0] <= 0.05 * run["cup_count"]
+
+
+def test_pouring_without_bowl_ends_on_the_floor(run):
+    c = run["counts"][-1, 4]
+    x = run["world"].particle_positions()[4, : run["cup_count"]]
+    assert c[1] == 0 and c[0] <= 0.05 * run["cup_count"]
+    assert np.mean(x[:, 2] < 0.05) > 0.9  # on the floor
+
+
+def test_particle_count_conserved(run):
+    totals = run["counts"][:, :, :3].sum(axis=2)
+    assert np.all(totals[:, 1:] == run["cup_count"])
+    assert np.all(totals[:, 0] == run["column_count"])
