@@ -27,6 +27,12 @@ def _hash(c, mask):
     return ti.cast(h & ti.u32(mask), ti.i32)
 
 
+@ti.func
+def _pack(c):
+    """A cell's coordinates packed into one int32 (10 bits each, |c| < 512 cells of the env origin)."""
+    return ((c[0] + 512) & 1023) | (((c[1] + 512) & 1023) << 10) | (((c[2] + 512) & 1023) << 20)
+
+
 @ti.data_oriented
 class NeighbourGrid:
     """Neighbour lists of up to `capacity` particles in each of `num_envs` envs.
@@ -48,6 +54,9 @@ class NeighbourGrid:
         self.slot_start = ti.field(ti.i32, shape=(num_envs, self.table_size))
         self.sorted_index = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.cell = ti.Vector.field(3, ti.i32, shape=(num_envs, self.capacity))
+        # slot-sorted copies (contiguous reads in the neighbour scan): packed cell key and position
+        self.sorted_key = ti.field(ti.i32, shape=(num_envs, self.capacity))
+        self.sorted_pos = ti.Vector.field(3, ti.f32, shape=(num_envs, self.capacity))
         self.slot = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.num_neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity, max_neighbours))
@@ -75,7 +84,10 @@ class NeighbourGrid:
                 self.slot_count[i_env, k] = 0
             for i_p in range(n):
                 s = self.slot[i_env, i_p]
-                self.sorted_index[i_env, self.slot_start[i_env, s] + self.slot_count[i_env, s]] = i_p
+                k = self.slot_start[i_env, s] + self.slot_count[i_env, s]
+                self.sorted_index[i_env, k] = i_p
+                self.sorted_key[i_env, k] = _pack(self.cell[i_env, i_p])
+                self.sorted_pos[i_env, k] = x[i_env, i_p]
                 self.slot_count[i_env, s] += 1
             self.overflow[i_env] = 0
         r2 = self.cell_size * self.cell_size
@@ -88,10 +100,13 @@ class NeighbourGrid:
                 for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
                     c = c0 + off
                     s = _hash(c, mask)
+                    key = _pack(c)
                     for k in range(self.slot_start[i_env, s], self.slot_start[i_env, s] + self.slot_count[i_env, s]):
-                        j = self.sorted_index[i_env, k]
-                        if j != i_p and (self.cell[i_env, j] == c).all():
-                            if (x[i_env, j] - xi).norm_sqr() < r2:
+                        if self.sorted_key[i_env, k] == key:
+                            if (self.sorted_pos[i_env, k] - xi).norm_sqr() < r2:
+                                j = self.sorted_index[i_env, k]
+                                if j == i_p:
+                                    continue
                                 if count < self.max_neighbours:
                                     self.neighbours[i_env, i_p, count] = j
                                     count += 1

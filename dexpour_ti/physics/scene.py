@@ -30,17 +30,50 @@ def lattice_block(lo, hi, spacing: float) -> np.ndarray:
 def fill_cup(mug: MugGeometry, fill: float, spacing: float) -> np.ndarray:
     """Particle centres filling `fill` of the mug's cavity, in the mug frame, (n, 3).
 
-    A cubic lattice centred on the axis, clipped to the cavity (a particle radius from the wall),
-    layered from the inner bottom up to fill * inner_height. Raises ValueError for fill outside (0, 0.9].
+    The liquid's volume is fill * capacity and each particle stands for spacing^3 of it, so there are
+    round(fill * capacity / spacing^3) particles, on a cubic lattice centred on the axis, clipped a
+    particle radius inside the wall, layered from the inner bottom up (the lattice is a little taller
+    than the settled liquid: it is sparser than the liquid at the wall). Raises ValueError for fill
+    outside (0, 0.9].
     """
     if not (0.0 < fill <= 0.9) or not math.isfinite(fill):
         raise ValueError(f"fill level must be in (0, 0.9] of the mug's capacity, got {fill}")
     r_max = mug.inner_radius - 0.5 * spacing
-    top = mug.bottom_thickness + fill * mug.inner_height
+    count = int(round(fill * mug.capacity / spacing**3))
     k = np.arange(-int(r_max / spacing), int(r_max / spacing) + 1) * spacing
-    z = mug.bottom_thickness + spacing * (0.5 + np.arange(int(np.floor((top - mug.bottom_thickness) / spacing))))
-    pts = np.stack(np.meshgrid(k, k, z, indexing="ij"), axis=-1).reshape(-1, 3)
-    return pts[np.hypot(pts[:, 0], pts[:, 1]) <= r_max]
+    layer = np.stack(np.meshgrid(k, k, indexing="ij"), axis=-1).reshape(-1, 2)
+    layer = layer[np.hypot(layer[:, 0], layer[:, 1]) <= r_max]
+    layer = layer[np.argsort(np.hypot(layer[:, 0], layer[:, 1]), kind="stable")]  # a partial top layer: centre first
+    num_layers = int(np.ceil(count / len(layer)))
+    z = mug.bottom_thickness + spacing * (0.5 + np.arange(num_layers))
+    if z[-1] + 0.5 * spacing > mug.height:
+        raise ValueError(f"{count} particles at spacing {spacing} m do not fit in the mug")
+    pts = np.concatenate([np.column_stack([layer, np.full(len(layer), zi)]) for zi in z])
+    return pts[:count]
+
+
+def place_spheres(mug: MugGeometry, count: int, radius: float) -> np.ndarray:
+    """Centres of `count` proxy spheres of `radius` [m] stacked in the mug's cavity, mug frame, (count, 3).
+
+    Square layers at 2r (+0.1 %) spacing, clipped a radius inside the wall, centre first, bottom up.
+    """
+    if count < 1:
+        raise ValueError(f"need at least one proxy sphere, got {count}")
+    spacing = 2.0 * radius * 1.001
+    r_max = mug.inner_radius - radius
+    if r_max < 0:
+        raise ValueError(f"proxy spheres of radius {radius} m do not fit in the mug")
+    k = np.arange(-int(r_max / spacing), int(r_max / spacing) + 1) * spacing
+    k = k - (k.mean() if len(k) % 2 == 0 else 0.0)
+    layer = np.stack(np.meshgrid(k, k, indexing="ij"), axis=-1).reshape(-1, 2)
+    layer = layer[np.hypot(layer[:, 0], layer[:, 1]) <= r_max]
+    layer = layer[np.argsort(np.hypot(layer[:, 0], layer[:, 1]), kind="stable")]
+    num_layers = int(np.ceil(count / len(layer)))
+    z = mug.bottom_thickness + radius + spacing * np.arange(num_layers)
+    if z[-1] + radius > mug.height:
+        raise ValueError(f"{count} proxy spheres of radius {radius} m do not fit in the mug")
+    pts = np.concatenate([np.column_stack([layer, np.full(len(layer), zi)]) for zi in z])
+    return pts[:count]
 
 
 def fill_count(mug: MugGeometry, fill: float, spacing: float) -> int:
@@ -49,11 +82,16 @@ def fill_count(mug: MugGeometry, fill: float, spacing: float) -> int:
 
 
 def spacing_for_count(mug: MugGeometry, fill: float, count: int) -> float:
-    """The largest particle spacing [m] (within 1 %) at which `fill` of the mug holds >= `count` particles."""
+    """The largest particle spacing [m] (within 1 %) at which `fill` of the mug holds >= `count` particles
+    that fit below the rim (very coarse fluids need more particles than `count` to fit)."""
     spacing = (fill * mug.capacity / count) ** (1.0 / 3.0)
-    while fill_count(mug, fill, spacing) < count:
+    while True:
+        try:
+            if fill_count(mug, fill, spacing) >= count:
+                return spacing
+        except ValueError:  # too coarse for the cavity: the lattice does not fit below the rim
+            pass
         spacing *= 0.99
-    return spacing
 
 
 def quat_to_matrix(q) -> np.ndarray:

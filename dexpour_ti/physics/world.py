@@ -529,11 +529,13 @@ class World:
                 ok = ok and self.v[i_env, i_p].norm() < vmax  # false for NaN too
                 if not ok:
                     self.blown_up[i_env] = 1
+                in_mug = False
                 if ti.static(self.has_mug):
                     q = self._to_mug(i_env, xi, self._mug_rot(i_env))
                     if q[0] * q[0] + q[1] * q[1] < r_in * r_in and bottom <= q[2] <= height:
                         ti.atomic_add(self.count_in_mug[i_env], 1)
-                if ti.static(self.has_bowl):
+                        in_mug = True
+                if ti.static(self.has_bowl) and not in_mug:  # a particle is counted once
                     b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
                     q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
                     if q[0] * q[0] + q[1] * q[1] < b_in**2 and b_t <= q[2] <= b_h:

@@ -1,9 +1,10 @@
 """Rigid validation in proxy mode, against analytic references: free flight, resting contact, friction.
 
-One world of 5 envs, each its own experiment (which also exercises batching):
+One world of 8 envs, each its own experiment (which also exercises batching):
   env 0: one sphere in free flight          env 1: a stack of 5 spheres on the floor
   env 2: the mug on the level floor         env 3: the mug on a 10 deg incline (mu_s 0.3: sticks)
   env 4: the mug on a 25 deg incline (slides with g (sin - mu_k cos))
+  envs 5, 6, 7: repeat experiments 1, 2, 0
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ TILTS = np.radians([0.0, 0.0, 0.0, 10.0, 25.0])
 V0 = np.array([0.5, -0.2, 3.0])
 X0 = np.array([0.0, 0.0, 1.0])
 PARK = np.array([1.0, 0.6, 0.0])  # where the mug waits in envs that do not use it
+SCENARIOS = [0, 1, 2, 3, 4, 1, 2, 0]
 
 
 def _config(num_envs: int) -> WorldConfig:
@@ -64,8 +66,8 @@ def _energy(world: World) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def run():
-    world = World(_config(5))
-    _reset(world, list(range(5)), list(range(5)))
+    world = World(_config(8))
+    _reset(world, list(range(8)), SCENARIOS)
     e0 = _energy(world)
     p0, q0 = world.mug_pose()
     traj, spheres, energies = [], [], []
@@ -128,12 +130,15 @@ def test_mug_slides_above_the_friction_angle_with_coulomb_acceleration(run):
 def test_env_leaving_the_world_is_flagged_and_frozen(run):
     """The sliding mug runs off the end of the world (z < -0.5 m) within 5 s: env 4 only."""
     flags = run["world"].blown_up_envs()
-    assert flags.tolist() == [False, False, False, False, True]
+    assert flags.tolist() == [False, False, False, False, True, False, False, False]
     assert np.all(np.isfinite(run["traj"]))
 
 
 def test_batch_invariance_and_determinism(run):
-    """Env 1 of the batch of 5 evolves exactly as the same experiment alone; reruns are identical."""
+    """Env 1 of the batch of 8 evolves exactly as the same experiment alone and as its twin env 5;
+    reruns are identical."""
+    np.testing.assert_array_equal(run["spheres"][:, 1], run["spheres"][:, 5])
+    np.testing.assert_array_equal(run["traj"][:, 2], run["traj"][:, 6])
     alone = World(_config(1))
     _reset(alone, [0], [1])
     for _ in range(300):
@@ -143,3 +148,20 @@ def test_batch_invariance_and_determinism(run):
     for _ in range(300):
         alone.step()
     np.testing.assert_array_equal(alone.particle_positions()[0, :5], run["spheres"][-1, 1])
+
+
+def test_a_nan_in_one_env_is_flagged_there_only_and_cleared_by_reset(run):
+    world = run["world"]
+    v = world.v.to_numpy()
+    v[0, 0] = np.nan
+    world.v.from_numpy(v)
+    before = world.particle_positions()[1:4].copy()
+    world.step()
+    flags = world.blown_up_envs()
+    assert flags[0] and not flags[1:4].any() and not flags[5:].any()
+    assert np.all(np.isfinite(world.particle_positions()[1:4]))
+    assert np.abs(world.particle_positions()[1:4] - before).max() < 1e-3  # the others went on normally
+    _reset(world, [0], [0])
+    world.step()
+    assert not world.blown_up_envs()[0]
+    assert np.all(np.isfinite(world.particle_positions()[0]))

@@ -1,0 +1,42 @@
+"""The hashed neighbour search: lists equal brute force, overflow is counted, never silent."""
+
+from __future__ import annotations
+
+import numpy as np
+import taichi as ti
+
+from dexpour_ti.physics.grid import NeighbourGrid
+
+
+def _run(points: np.ndarray, cell: float, max_nb: int):
+    B, N, _ = points.shape
+    grid = NeighbourGrid(B, N, cell, max_nb)
+    x = ti.Vector.field(3, ti.f32, shape=(B, N))
+    n = ti.field(ti.i32, shape=B)
+    x.from_numpy(points.astype(np.float32))
+    n.from_numpy(np.full(B, N, np.int32))
+    grid.build(x, n)
+    return grid
+
+
+def test_neighbour_lists_equal_brute_force():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-0.05, 0.05, size=(2, 300, 3)) + np.array([0.5, -0.2, 0.3])
+    cell = 0.012
+    grid = _run(pts, cell, 64)
+    counts, lists = grid.num_neighbours.to_numpy(), grid.neighbours.to_numpy()
+    assert grid.overflow.to_numpy().tolist() == [0, 0]
+    for b in range(2):
+        d = np.linalg.norm(pts[b, :, None] - pts[b, None], axis=2)
+        for i in range(300):
+            ref = set(np.flatnonzero((d[i] < cell) & (np.arange(300) != i)))
+            assert set(lists[b, i, : counts[b, i]]) == ref
+
+
+def test_overflow_is_counted_per_env():
+    pts = np.zeros((2, 20, 3))
+    pts[0] = np.random.default_rng(0).uniform(0, 0.001, size=(20, 3))  # a dense clump: 19 neighbours each
+    pts[1] = np.arange(20)[:, None] * np.array([0.1, 0, 0])  # spread out: none
+    grid = _run(pts, 0.01, 8)
+    assert grid.overflow.to_numpy().tolist() == [20 * (19 - 8), 0]
+    assert np.all(grid.num_neighbours.to_numpy()[0] == 8)
