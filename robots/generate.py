@@ -192,6 +192,37 @@ def _fmt(v: tuple[float, ...] | np.ndarray) -> str:
     return " ".join(f"{float(x):.9g}" for x in v)
 
 
+def repair_inertia(inertia: np.ndarray) -> tuple[np.ndarray, bool]:
+    """The nearest (Frobenius) inertia tensor whose principal moments satisfy the triangle inequality.
+
+    A physical body has I1 + I2 >= I3 for its principal moments. When violated by e = I3 - I1 - I2 > 0,
+    the moments move by e/3 along (1, 1, -1) (the closest point of the valid cone), principal axes kept.
+    """
+    w, v = np.linalg.eigh(inertia)
+    excess = w[2] - w[0] - w[1]
+    if excess <= 0 and w[0] > 0:
+        return inertia, False
+    w = w + np.array([1.0, 1.0, -1.0]) * max(excess, 0.0) / 3.0
+    return v @ np.diag(w) @ v.T, True
+
+
+def _repair_link_inertia(link: ET.Element) -> str | None:
+    el = link.find("inertial/inertia")
+    if el is None:
+        return None
+    keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+    ixx, ixy, ixz, iyy, iyz, izz = (float(el.get(k, "0")) for k in keys)
+    inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    if not inertia.any():
+        return None
+    fixed, changed = repair_inertia(inertia)
+    if not changed:
+        return None
+    for k, (i, j) in zip(keys, [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]):
+        el.set(k, f"{fixed[i, j]:.9g}")
+    return link.get("name")
+
+
 def compose_urdf(spheres: dict[str, list[tuple[list[float], float]]]) -> ET.ElementTree:
     """One <robot> with the Panda arm, the Allegro right hand on its flange and sphere collisions."""
     panda = ET.parse(assets.erd_robot_file(PANDA_URDF)).getroot()
@@ -221,6 +252,10 @@ def compose_urdf(spheres: dict[str, list[tuple[list[float], float]]]) -> ET.Elem
     ET.SubElement(pj, "parent", {"link": "palm_link"})
     ET.SubElement(pj, "child", {"link": "palm_center"})
     ET.SubElement(pj, "origin", {"xyz": _fmt(PALM_CENTER_XYZ), "rpy": "0 0 0"})
+    # Physically invalid inertias (principal moments violating the triangle inequality) are repaired.
+    repaired = [n for n in (_repair_link_inertia(link) for link in robot.findall("link")) if n]
+    if repaired:
+        robot.insert(1, ET.Comment(f" Inertias repaired (triangle inequality, robots/generate.py): {', '.join(repaired)} "))
     # Replace every collision element by the fitted spheres.
     for link in robot.findall("link"):
         for col in link.findall("collision"):

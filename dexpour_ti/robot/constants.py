@@ -59,6 +59,17 @@ PD_GAINS: dict[str, tuple[float, float]] = {
 STIFFNESS = np.array([PD_GAINS["arm_shoulder"][0]] * 4 + [PD_GAINS["arm_wrist"][0]] * 3 + [PD_GAINS["hand"][0]] * 16)
 DAMPING = np.array([PD_GAINS["arm_shoulder"][1]] * 4 + [PD_GAINS["arm_wrist"][1]] * 3 + [PD_GAINS["hand"][1]] * 16)
 
+# --- Passive joint dynamics used by the simulator -------------------------------------------
+#: Rotor inertia reflected to each joint [kg m^2]. The Allegro's phalanges are so light (the distal
+#: link + tip: about 2.4e-5 kg m^2 about its joint) that a 3 N·m/rad drive would oscillate at
+#: ~350 rad/s; 1e-4 kg m^2 (a small geared motor's reflected inertia) brings that below 160 rad/s,
+#: well resolved at the solver's 1 ms substep. The Panda's links are heavy enough; 0.01 kg m^2 keeps
+#: the wrist as well conditioned as the shoulder.
+ARMATURE = np.array([0.01] * 7 + [1e-4] * 16)
+#: Viscous joint damping [N·m·s/rad] besides the PD drive's. The Allegro URDF's 3-10 N·m·s/rad (and
+#: its 5-12 N·m "friction") would freeze a finger driven with 0.5 N·m; we keep only the Panda's 0.003.
+JOINT_DAMPING = np.array([0.003] * 7 + [0.0] * 16)
+
 # --- Scene the home pose is made for (the paper, Sec. IV-A) ----------------------------------
 #: The robot base (panda_link0) stands on the floor at the world origin, x pointing forward.
 MUG_OUTER_DIAMETER = 0.084

@@ -31,6 +31,8 @@ class RobotModel:
     link_origin: np.ndarray  # float64 [L, 4, 4]
     link_axis: np.ndarray  # float64 [L, 3] unit vectors
     link_mass: np.ndarray  # float64 [L] [kg]
+    link_com: np.ndarray  # float64 [L, 3] [m], centre of mass in the link frame
+    link_inertia: np.ndarray  # float64 [L, 3, 3] [kg m^2], about the COM, in link-frame axes
     sphere_link: np.ndarray  # int32 [S]
     sphere_center: np.ndarray  # float64 [S, 3] [m], in the link frame
     sphere_radius: np.ndarray  # float64 [S] [m]
@@ -113,10 +115,16 @@ def load_model() -> RobotModel:
     origin = np.tile(np.eye(4), (L, 1, 1))
     axis = np.tile(np.array([0.0, 0.0, 1.0]), (L, 1))
     mass = np.zeros(L)
+    com = np.zeros((L, 3))
+    inertia = np.zeros((L, 3, 3))
     links = {lk.name: lk for lk in urdf.robot.links}
     for name, i in index.items():
-        if links[name].inertial is not None:
-            mass[i] = links[name].inertial.mass
+        inertial = links[name].inertial
+        if inertial is not None:
+            mass[i] = inertial.mass
+            T = np.eye(4) if inertial.origin is None else inertial.origin
+            com[i] = T[:3, 3]
+            inertia[i] = T[:3, :3] @ np.asarray(inertial.inertia, float) @ T[:3, :3].T
         j = joint_of_child.get(name)
         if j is None:
             continue
@@ -139,6 +147,8 @@ def load_model() -> RobotModel:
         link_origin=origin,
         link_axis=axis,
         link_mass=mass,
+        link_com=com,
+        link_inertia=inertia,
         sphere_link=np.array([index[s["link"]] for s in spheres], np.int32),
         sphere_center=np.array([s["center_m"] for s in spheres], float),
         sphere_radius=np.array([s["radius_m"] for s in spheres], float),

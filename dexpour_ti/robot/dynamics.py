@@ -1,0 +1,288 @@
+"""Batched joint-space dynamics of the robot in Taichi (float64): RNEA, CRBA, PD drives, integration.
+
+Recursive Newton-Euler (world-frame vectors, moments about link origins) gives the bias forces
+b(q, qd) = C(q, qd) qd + g(q) and inverse dynamics; the Composite Rigid Body Algorithm gives the
+mass matrix M(q). Forward dynamics solves (M + diag(armature) + h Kd + h^2 Kp) qdd = rhs by Cholesky
+per env: joint-position PD drives are integrated implicitly (stable for any gain at the substep), a
+drive whose torque would exceed its effort limit is clamped and made explicit. Semi-implicit Euler,
+joint limits as inelastic stops. Pinocchio's crba / rnea / aba are the reference in the tests.
+"""
+
+import numpy as np
+import taichi as ti
+
+from dexpour_ti.robot import constants
+from dexpour_ti.robot.kinematics import BatchedKinematics, check_joint_array
+from dexpour_ti.robot.model import RobotModel
+
+GRAVITY = (0.0, 0.0, -9.81)
+
+
+@ti.data_oriented
+class ArticulationDynamics:
+    """M(q), b(q, qd) and PD-driven forward dynamics of `num_envs` robots (fields [num_envs, ...], f64)."""
+
+    def __init__(self, model: RobotModel, num_envs: int, *, gravity=GRAVITY) -> None:
+        self.model = model
+        self.num_envs = B = num_envs
+        self.num_links = L = model.num_links
+        self.dof = D = model.dof
+        self.kin = BatchedKinematics(model, num_envs, dtype=ti.f64)
+        self.gravity = tuple(float(g) for g in gravity)
+        f64 = ti.f64
+        self.g = ti.Vector.field(3, f64, shape=())  # a field, not a literal: literals are float32
+        self.g.from_numpy(np.array(self.gravity, np.float64))
+        self.mass = ti.field(f64, shape=L)
+        self.com = ti.Vector.field(3, f64, shape=L)
+        self.inertia = ti.Matrix.field(3, 3, f64, shape=L)
+        self.armature = ti.field(f64, shape=D)
+        self.damping = ti.field(f64, shape=D)
+        self.kp = ti.field(f64, shape=D)
+        self.kd = ti.field(f64, shape=D)
+        self.effort = ti.field(f64, shape=D)
+        self.lower = ti.field(f64, shape=D)
+        self.upper = ti.field(f64, shape=D)
+        self.mass.from_numpy(model.link_mass)
+        self.com.from_numpy(model.link_com)
+        self.inertia.from_numpy(model.link_inertia)
+        self.armature.from_numpy(constants.ARMATURE.astype(np.float64))
+        self.damping.from_numpy(constants.JOINT_DAMPING.astype(np.float64))
+        self.kp.from_numpy(constants.STIFFNESS.astype(np.float64))
+        self.kd.from_numpy(constants.DAMPING.astype(np.float64))
+        self.effort.from_numpy(constants.EFFORT_LIMIT.astype(np.float64))
+        self.lower.from_numpy(constants.POSITION_LOWER.astype(np.float64))
+        self.upper.from_numpy(constants.POSITION_UPPER.astype(np.float64))
+        # state and work arrays
+        self.q = self.kin.q  # shared with the FK: [B, D]
+        self.qd = ti.field(f64, shape=(B, D))
+        self.qdd = ti.field(f64, shape=(B, D))
+        self.tau = ti.field(f64, shape=(B, D))  # output of RNEA
+        self.bias = ti.field(f64, shape=(B, D))
+        self.M = ti.field(f64, shape=(B, D, D))
+        self.A = ti.field(f64, shape=(B, D, D))
+        self.rhs = ti.field(f64, shape=(B, D))
+        self.target = ti.field(f64, shape=(B, D))
+        self.tau_ff = ti.field(f64, shape=(B, D))  # feed-forward / external joint torques [N m]
+        self.applied = ti.field(f64, shape=(B, D))  # drive torque actually applied at the last step
+        self.omega = ti.Vector.field(3, f64, shape=(B, L))
+        self.alpha = ti.Vector.field(3, f64, shape=(B, L))
+        self.acc = ti.Vector.field(3, f64, shape=(B, L))
+        self.force = ti.Vector.field(3, f64, shape=(B, L))
+        self.moment = ti.Vector.field(3, f64, shape=(B, L))
+        self.comp_m = ti.field(f64, shape=(B, L))
+        self.comp_h = ti.Vector.field(3, f64, shape=(B, L))
+        self.comp_j = ti.Matrix.field(3, 3, f64, shape=(B, L))
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def _kernel_rnea(self, qdd: ti.template(), with_velocity: ti.i32, with_gravity: ti.i32):
+        """tau = M qdd + [C qd] + [g] for the current q, qd (RNEA, serial per env over the links)."""
+        g = self.g[None]
+        for i_env in range(self.num_envs):
+            for i_l in range(self.num_links):
+                rot = self.kin.link_rot[i_env, i_l]
+                o = self.kin.link_pos[i_env, i_l]
+                w = ti.Vector.zero(ti.f64, 3)
+                al = ti.Vector.zero(ti.f64, 3)
+                a = -g * with_gravity  # gravity as an upward acceleration of the base
+                i_p = self.kin.link_parent[i_l]
+                if i_p >= 0:
+                    r = o - self.kin.link_pos[i_env, i_p]
+                    wp, alp = self.omega[i_env, i_p], self.alpha[i_env, i_p]
+                    w, al = wp, alp
+                    a = self.acc[i_env, i_p] + alp.cross(r) + wp.cross(wp.cross(r))
+                i_d = self.kin.link_dof[i_l]
+                if i_d >= 0:
+                    s = rot @ self.kin.link_axis[i_l]
+                    v = self.qd[i_env, i_d] * with_velocity
+                    al += s * qdd[i_env, i_d] + w.cross(s * v)
+                    w += s * v
+                self.omega[i_env, i_l] = w
+                self.alpha[i_env, i_l] = al
+                self.acc[i_env, i_l] = a
+                c = rot @ self.com[i_l]
+                ac = a + al.cross(c) + w.cross(w.cross(c))
+                iw = rot @ self.inertia[i_l] @ rot.transpose()
+                f = self.mass[i_l] * ac
+                self.force[i_env, i_l] = f
+                self.moment[i_env, i_l] = iw @ al + w.cross(iw @ w) + c.cross(f)
+            for k in range(self.num_links):
+                i_l = self.num_links - 1 - k
+                i_d = self.kin.link_dof[i_l]
+                if i_d >= 0:
+                    s = self.kin.link_rot[i_env, i_l] @ self.kin.link_axis[i_l]
+                    self.tau[i_env, i_d] = s.dot(self.moment[i_env, i_l])
+                i_p = self.kin.link_parent[i_l]
+                if i_p >= 0:
+                    r = self.kin.link_pos[i_env, i_l] - self.kin.link_pos[i_env, i_p]
+                    self.force[i_env, i_p] += self.force[i_env, i_l]
+                    self.moment[i_env, i_p] += self.moment[i_env, i_l] + r.cross(self.force[i_env, i_l])
+
+    @ti.kernel
+    def _kernel_crba(self):
+        """M(q) by composite rigid bodies: subtree mass, first and second moments, bottom-up."""
+        eye = ti.Matrix.identity(ti.f64, 3)
+        for i_env in range(self.num_envs):
+            for i_l in range(self.num_links):
+                rot = self.kin.link_rot[i_env, i_l]
+                c = self.kin.link_pos[i_env, i_l] + rot @ self.com[i_l]
+                m = self.mass[i_l]
+                self.comp_m[i_env, i_l] = m
+                self.comp_h[i_env, i_l] = m * c
+                self.comp_j[i_env, i_l] = rot @ self.inertia[i_l] @ rot.transpose() + m * (c.dot(c) * eye - c.outer_product(c))
+            for k in range(self.num_links):
+                i_l = self.num_links - 1 - k
+                i_p = self.kin.link_parent[i_l]
+                if i_p >= 0:
+                    self.comp_m[i_env, i_p] += self.comp_m[i_env, i_l]
+                    self.comp_h[i_env, i_p] += self.comp_h[i_env, i_l]
+                    self.comp_j[i_env, i_p] += self.comp_j[i_env, i_l]
+            for i_l in range(self.num_links):
+                i = self.kin.link_dof[i_l]
+                if i >= 0:
+                    m = self.comp_m[i_env, i_l]
+                    o = self.kin.link_pos[i_env, i_l]
+                    s = self.kin.link_rot[i_env, i_l] @ self.kin.link_axis[i_l]
+                    c = self.comp_h[i_env, i_l] / m
+                    r = c - o
+                    i_com = self.comp_j[i_env, i_l] - m * (c.dot(c) * eye - c.outer_product(c))
+                    i_o = i_com + m * (r.dot(r) * eye - r.outer_product(r))
+                    f = m * s.cross(r)  # subtree force for a unit acceleration of joint i
+                    n = i_o @ s  # its moment about the joint
+                    a = i_l
+                    while a >= 0:
+                        j = self.kin.link_dof[a]
+                        if j >= 0:
+                            sa = self.kin.link_rot[i_env, a] @ self.kin.link_axis[a]
+                            val = sa.dot(n + (o - self.kin.link_pos[i_env, a]).cross(f))
+                            self.M[i_env, j, i] = val
+                            self.M[i_env, i, j] = val
+                        a = self.kin.link_parent[a]
+
+    @ti.kernel
+    def _kernel_zero(self, field: ti.template()):
+        for I in ti.grouped(field):
+            field[I] = 0.0
+
+    @ti.kernel
+    def _kernel_solve_step(self, h: ti.f64, drive: ti.i32, enforce_limits: ti.i32):
+        """Build the implicit system, Cholesky-solve for qdd, integrate (semi-implicit Euler)."""
+        D = ti.static(self.dof)
+        for i_env in range(self.num_envs):
+            for i in range(D):
+                for j in range(D):
+                    self.A[i_env, i, j] = self.M[i_env, i, j]
+                kd = ti.cast(0.0, ti.f64)  # implicit damping and stiffness of the drive (drive mode)
+                kp = ti.cast(0.0, ti.f64)
+                tau = self.tau_ff[i_env, i] - self.damping[i] * self.qd[i_env, i]
+                if drive == 1:
+                    q, v = self.q[i_env, i], self.qd[i_env, i]
+                    pd = self.kp[i] * (self.target[i_env, i] - q - h * v) - self.kd[i] * v
+                    lim = self.effort[i]
+                    kd = self.damping[i]
+                    if ti.abs(pd) <= lim:
+                        kd += self.kd[i]
+                        kp = self.kp[i]
+                        self.applied[i_env, i] = pd
+                    else:
+                        pd = ti.min(ti.max(pd, -lim), lim)
+                        self.applied[i_env, i] = pd
+                    tau += pd
+                else:
+                    lim = self.effort[i]
+                    tau = ti.min(ti.max(self.tau_ff[i_env, i], -lim), lim) - self.damping[i] * self.qd[i_env, i]
+                    self.applied[i_env, i] = tau
+                self.A[i_env, i, i] += self.armature[i] + h * kd + h * h * kp
+                self.rhs[i_env, i] = tau - self.bias[i_env, i]
+            # Cholesky A = L L^T in place (lower triangle)
+            for j in range(D):
+                s = self.A[i_env, j, j]
+                for k in range(j):
+                    s -= self.A[i_env, j, k] * self.A[i_env, j, k]
+                ljj = ti.sqrt(ti.max(s, 1e-12))
+                self.A[i_env, j, j] = ljj
+                for i in range(j + 1, D):
+                    t = self.A[i_env, i, j]
+                    for k in range(j):
+                        t -= self.A[i_env, i, k] * self.A[i_env, j, k]
+                    self.A[i_env, i, j] = t / ljj
+            for i in range(D):  # forward substitution
+                t = self.rhs[i_env, i]
+                for k in range(i):
+                    t -= self.A[i_env, i, k] * self.qdd[i_env, k]
+                self.qdd[i_env, i] = t / self.A[i_env, i, i]
+            for k in range(D):  # back substitution
+                i = D - 1 - k
+                t = self.qdd[i_env, i]
+                for j in range(i + 1, D):
+                    t -= self.A[i_env, j, i] * self.qdd[i_env, j]
+                self.qdd[i_env, i] = t / self.A[i_env, i, i]
+            for i in range(D):
+                v = self.qd[i_env, i] + h * self.qdd[i_env, i]
+                q = self.q[i_env, i] + h * v
+                if enforce_limits == 1:
+                    if q < self.lower[i]:
+                        q = self.lower[i]
+                        v = ti.max(v, 0.0)
+                    elif q > self.upper[i]:
+                        q = self.upper[i]
+                        v = ti.min(v, 0.0)
+                self.qd[i_env, i] = v
+                self.q[i_env, i] = q
+
+    # ------------------------------------------------------------------ python API
+    def set_state(self, q: np.ndarray, qd: np.ndarray | None = None, *, check_limits: bool = True) -> None:
+        """Joint positions [rad] and velocities [rad/s], each (num_envs, 23)."""
+        q = check_joint_array(q, self.num_envs, check_limits=check_limits)
+        qd = np.zeros_like(q) if qd is None else check_joint_array(qd, self.num_envs, name="qd", check_limits=False)
+        self.q.from_numpy(q)
+        self.qd.from_numpy(qd)
+
+    def set_targets(self, target: np.ndarray) -> None:
+        """Joint position targets [rad], (num_envs, 23), clipped to the joint limits."""
+        t = check_joint_array(target, self.num_envs, name="target", check_limits=False)
+        self.target.from_numpy(np.clip(t, constants.POSITION_LOWER, constants.POSITION_UPPER))
+
+    def set_feedforward(self, tau: np.ndarray) -> None:
+        """Feed-forward joint torques [N m], (num_envs, 23) (added to the drives; torque mode: the command)."""
+        self.tau_ff.from_numpy(check_joint_array(tau, self.num_envs, name="tau", check_limits=False))
+
+    def mass_matrix(self) -> np.ndarray:
+        """M(q) at the current state, without armature, (num_envs, 23, 23)."""
+        self.kin._kernel_forward()
+        self._kernel_crba()
+        return self.M.to_numpy()
+
+    def bias_forces(self) -> np.ndarray:
+        """b(q, qd) = C qd + g at the current state (= pinocchio.rnea(q, qd, 0)), (num_envs, 23)."""
+        self.kin._kernel_forward()
+        self._kernel_zero(self.qdd)
+        self._kernel_rnea(self.qdd, 1, 1)
+        return self.tau.to_numpy()
+
+    def inverse_dynamics(self, qdd: np.ndarray) -> np.ndarray:
+        """tau = M qdd + C qd + g at the current state (= pinocchio.rnea(q, qd, qdd)), (num_envs, 23)."""
+        self.qdd.from_numpy(check_joint_array(qdd, self.num_envs, name="qdd", check_limits=False))
+        self.kin._kernel_forward()
+        self._kernel_rnea(self.qdd, 1, 1)
+        return self.tau.to_numpy()
+
+    def gravity_torques(self) -> np.ndarray:
+        """g(q) [N m], (num_envs, 23): the feed-forward that holds the robot still."""
+        self.kin._kernel_forward()
+        self._kernel_zero(self.qdd)
+        self._kernel_rnea(self.qdd, 0, 1)
+        return self.tau.to_numpy()
+
+    def step(self, h: float, *, drive: bool = True, enforce_limits: bool = True) -> None:
+        """Advance by h [s]: PD drives towards the targets (plus feed-forward), or torque mode."""
+        self.kin._kernel_forward()
+        self._kernel_crba()
+        self._kernel_zero(self.qdd)
+        self._kernel_rnea(self.qdd, 1, 1)
+        self.bias.copy_from(self.tau)
+        self._kernel_solve_step(h, int(drive), int(enforce_limits))
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q [rad], qd [rad/s]), each (num_envs, 23)."""
+        return self.q.to_numpy(), self.qd.to_numpy()

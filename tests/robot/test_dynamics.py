@@ -1,0 +1,199 @@
+"""Joint-space dynamics in Taichi against Pinocchio: CRBA, RNEA, free motion vs ABA; PD drives."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from dexpour_ti.robot import assets, constants
+from dexpour_ti.robot.dynamics import ArticulationDynamics
+
+REL_TOL = 1e-6
+
+
+@pytest.fixture(scope="module")
+def dyn100(robot_model):
+    return ArticulationDynamics(robot_model, 100)
+
+
+@pytest.fixture(scope="module")
+def states():
+    rng = np.random.default_rng(7)
+    q = rng.uniform(constants.POSITION_LOWER, constants.POSITION_UPPER, size=(100, constants.DOF))
+    return q, rng.uniform(-2.0, 2.0, size=q.shape), rng.uniform(-5.0, 5.0, size=q.shape)
+
+
+def _pin_v(pin_robot, v):
+    out = np.zeros(pin_robot.model.nv)
+    out[pin_robot.q_index] = v
+    return out
+
+
+def test_mass_matrix_matches_crba(dyn100, pin_robot, states):
+    q, qd, _ = states
+    dyn100.set_state(q, qd)
+    M = dyn100.mass_matrix()
+    data = pin_robot.model.createData()
+    worst = 0.0
+    for i in range(100):
+        ref = pin.crba(pin_robot.model, data, pin_robot.to_pin(q[i]))
+        ref = np.triu(ref) + np.triu(ref, 1).T
+        ref = ref[np.ix_(pin_robot.q_index, pin_robot.q_index)]
+        worst = max(worst, np.abs(M[i] - ref).max() / np.abs(ref).max())
+    print(f"mass matrix: worst relative error {worst:.1e}")
+    assert worst < REL_TOL
+    assert np.allclose(M, np.transpose(M, (0, 2, 1)))
+
+
+def test_bias_and_inverse_dynamics_match_rnea(dyn100, pin_robot, states):
+    q, qd, qdd = states
+    dyn100.set_state(q, qd)
+    b = dyn100.bias_forces()
+    tau = dyn100.inverse_dynamics(qdd)
+    data = pin_robot.model.createData()
+    worst_b = worst_tau = 0.0
+    for i in range(100):
+        qp, vp = pin_robot.to_pin(q[i]), _pin_v(pin_robot, qd[i])
+        ref_b = pin.rnea(pin_robot.model, data, qp, vp, np.zeros_like(vp))[pin_robot.q_index]
+        ref_t = pin.rnea(pin_robot.model, data, qp, vp, _pin_v(pin_robot, qdd[i]))[pin_robot.q_index]
+        worst_b = max(worst_b, np.abs(b[i] - ref_b).max() / np.abs(ref_b).max())
+        worst_tau = max(worst_tau, np.abs(tau[i] - ref_t).max() / np.abs(ref_t).max())
+    print(f"bias forces: worst relative error {worst_b:.1e}; inverse dynamics {worst_tau:.1e}")
+    assert worst_b < REL_TOL and worst_tau < REL_TOL
+
+
+def test_free_motion_matches_integrated_aba(robot_model, pin_robot):
+    """0.5 s under gravity, zero torque, from random states: same semi-implicit Euler on both sides."""
+    rng = np.random.default_rng(11)
+    mid = (constants.POSITION_LOWER + constants.POSITION_UPPER) / 2
+    half = (constants.POSITION_UPPER - constants.POSITION_LOWER) / 2
+    q0 = mid + 0.5 * half * rng.uniform(-1, 1, size=(4, constants.DOF))
+    v0 = rng.uniform(-0.5, 0.5, size=q0.shape)
+    dyn = ArticulationDynamics(robot_model, 4)
+    dyn.set_state(q0, v0)
+    dyn.set_feedforward(np.zeros_like(q0))
+    h, steps = 1.0 / 960.0, 480
+    for _ in range(steps):
+        dyn.step(h, drive=False, enforce_limits=False)
+    q_t, _ = dyn.state()
+    model = pin_robot.model.copy()
+    model.armature = _pin_v(pin_robot, constants.ARMATURE)
+    damping = _pin_v(pin_robot, constants.JOINT_DAMPING)
+    data = model.createData()
+    worst = 0.0
+    for i in range(4):
+        qp, vp = pin_robot.to_pin(q0[i]), _pin_v(pin_robot, v0[i])
+        for _ in range(steps):
+            vp = vp + h * pin.aba(model, data, qp, vp, -damping * vp)
+            qp = qp + h * vp
+        worst = max(worst, np.abs(qp[pin_robot.q_index] - q_t[i]).max())
+    print(f"free motion over 0.5 s: worst joint error {worst:.1e} rad (max excursion {np.abs(q_t - q0).max():.2f} rad)")
+    assert np.abs(q_t - q0).max() > 0.5  # it really moved
+    assert worst < 1e-4
+
+
+def test_every_link_inertia_is_physical_and_repairs_are_minimal(robot_model):
+    original = {}
+    for rel in ("panda_description/urdf/panda.urdf", "allegro_hand_description/urdf/allegro_right_hand.urdf"):
+        for link in ET.parse(assets.erd_robot_file(rel)).getroot().iter("link"):
+            el = link.find("inertial/inertia")
+            if el is not None:
+                v = {k: float(el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+                original[link.get("name")] = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]],
+                                                       [v["ixz"], v["iyz"], v["izz"]]])
+    repaired = []
+    for i, name in enumerate(robot_model.link_names):
+        if robot_model.link_mass[i] == 0:
+            continue
+        w = np.linalg.eigvalsh(robot_model.link_inertia[i])
+        assert w[0] > 0 and w[0] + w[1] >= w[2] * (1 - 1e-6), name
+        w0 = np.linalg.eigvalsh(original[name])
+        if w0[0] + w0[1] < w0[2]:
+            repaired.append(name)
+            excess = w0[2] - w0[0] - w0[1]
+            np.testing.assert_allclose(w, w0 + np.array([1, 1, -1]) * excess / 3, rtol=1e-6)
+        else:
+            np.testing.assert_allclose(robot_model.link_inertia[i], original[name], atol=1e-12)
+    assert repaired == ["link_3.0", "link_7.0", "link_11.0", "link_15.0"]
+
+
+def test_gravity_compensation_holds_the_arm(robot_model, pin_robot):
+    """PD target = current pose, feed-forward = Pinocchio's gravity torque: the hand stays within 1 mm."""
+    dyn = ArticulationDynamics(robot_model, 1)
+    q0 = constants.HOME_QPOS[None].copy()
+    dyn.set_state(q0)
+    dyn.set_targets(q0)
+    g = pin.computeGeneralizedGravity(pin_robot.model, pin_robot.model.createData(), pin_robot.to_pin(q0[0]))
+    dyn.set_feedforward(g[pin_robot.q_index][None])
+    dyn.kin._kernel_forward()
+    start = dyn.kin.point_positions()[0].copy()
+    worst = 0.0
+    for _ in range(2 * 960):
+        dyn.step(1.0 / 960.0)
+        dyn.kin._kernel_forward()
+        worst = max(worst, np.linalg.norm(dyn.kin.point_positions()[0] - start, axis=1).max())
+    print(f"gravity compensation: fingertips and palm move at most {worst * 1e3:.4f} mm in 2 s")
+    assert worst < 1e-3
+
+
+def test_pd_step_response_matches_the_second_order_prediction(robot_model):
+    """A 0.2 rad step of panda_joint7 follows the damped 2nd-order response of its own inertia."""
+    dyn = ArticulationDynamics(robot_model, 1)
+    q0 = constants.HOME_QPOS[None].copy()
+    dyn.set_state(q0)
+    inertia = dyn.mass_matrix()[0, 6, 6] + constants.ARMATURE[6]
+    g = dyn.gravity_torques()
+    dyn.set_feedforward(g)
+    target = q0.copy()
+    target[0, 6] += 0.2
+    dyn.set_targets(target)
+    kp, kd = constants.STIFFNESS[6], constants.DAMPING[6] + constants.JOINT_DAMPING[6]
+    h, n = 1.0 / 960.0, 480
+    x = np.zeros(n)
+    for k in range(n):
+        dyn.step(h)
+        x[k] = dyn.state()[0][0, 6] - q0[0, 6]
+    # the same implicit Euler on the scalar model I x'' = kp (0.2 - x) - kd x'
+    ref = np.zeros(n)
+    xs = vs = 0.0
+    for k in range(n):
+        a = (kp * (0.2 - xs - h * vs) - kd * vs) / (inertia + h * kd + h * h * kp)
+        vs += h * a
+        xs += h * vs
+        ref[k] = xs
+    zeta = kd / (2 * np.sqrt(kp * inertia))
+    print(f"joint 7 step: damping ratio {zeta:.2f}, worst deviation from the scalar model {np.abs(x - ref).max():.4f} rad")
+    assert np.abs(x - ref).max() < 0.05 * 0.2
+    assert x.max() <= 0.2 * (1 + 0.01)  # overdamped drive: no overshoot
+    assert abs(x[-1] - 0.2) < 0.01
+
+
+def test_effort_limits_bound_the_drive_torque(robot_model):
+    dyn = ArticulationDynamics(robot_model, 1)
+    q0 = constants.HOME_QPOS[None].copy()
+    dyn.set_state(q0)
+    target = q0.copy()
+    target[0, 7:] = constants.POSITION_UPPER[7:]  # close every finger fully: far beyond 0.5 N m of drive
+    dyn.set_targets(target)
+    dyn.set_feedforward(dyn.gravity_torques())
+    for _ in range(50):
+        dyn.step(1.0 / 960.0)
+        applied = dyn.applied.to_numpy()[0]
+        assert np.all(np.abs(applied[7:]) <= constants.ALLEGRO_EFFORT_LIMIT + 1e-9)
+    assert np.abs(dyn.applied.to_numpy()[0, 7:]).max() == pytest.approx(constants.ALLEGRO_EFFORT_LIMIT)
+
+
+def test_joint_limits_hold(robot_model):
+    dyn = ArticulationDynamics(robot_model, 1)
+    q0 = constants.HOME_QPOS[None].copy()
+    dyn.set_state(q0)
+    dyn.set_targets(q0 + 10.0)  # clipped to the upper limits
+    dyn.set_feedforward(np.zeros_like(q0))
+    for _ in range(960):
+        dyn.step(1.0 / 960.0)
+    q, _ = dyn.state()
+    assert np.all(q >= constants.POSITION_LOWER - 1e-9) and np.all(q <= constants.POSITION_UPPER + 1e-9)
+    assert np.any(np.isclose(q[0], constants.POSITION_UPPER))
