@@ -150,6 +150,9 @@ class WorldConfig:
     fluid: FluidParams = field(default_factory=FluidParams)
     max_robot_spheres: int = 0
     """Capacity of the robot coupling interface (moving collision spheres per env)."""
+    max_depenetration_speed: float = 0.5
+    """Cap on how fast a robot sphere's overlap with the mug is resolved [m/s] (as PhysX's
+    maxDepenetrationVelocity): per iteration at most this times h of correction."""
     mug_contact_points: int = 24
     """Points per ring on the mug's bottom and top rims used for mug vs static contact."""
     world_half_extent: float = 3.0

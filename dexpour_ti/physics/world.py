@@ -95,8 +95,9 @@ class World:
         self.rs_pos = ti.Vector.field(3, float, shape=(B, S))
         self.rs_pos_prev = ti.Vector.field(3, float, shape=(B, S))
         self.rs_radius = ti.field(float, shape=(B, S))
-        self.rs_inv_mass = ti.field(float, shape=(B, S))
+        self.rs_w = ti.Matrix.field(3, 3, float, shape=(B, S))  # effective inverse mass tensor [1/kg]
         self.rs_imp = ti.Vector.field(3, float, shape=(B, S))  # impulse on the sphere, this step
+        self.rs_imp_sub = ti.Vector.field(3, float, shape=(B, S))  # the same, this substep
         self.rs_mug_normal_imp = ti.field(float, shape=(B, S))
         self.rs_mug_lin = ti.Vector.field(3, float, shape=(B, S))
         self.rs_mug_ang = ti.Vector.field(3, float, shape=(B, S))
@@ -233,6 +234,12 @@ class World:
                         self.mug_omega[i_env] = w
                         self.mug_com[i_env] += h * self.mug_vel[i_env]
                         self.mug_quat[i_env] = math3d.quat_integrate(self.mug_quat[i_env], w, h)
+
+    @ti.kernel
+    def _kernel_clear_substep_impulses(self):
+        """After the articulation has read last substep's sphere impulses."""
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
+            self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)
 
     @ti.kernel
     def _kernel_particle_statics(self):
@@ -443,15 +450,18 @@ class World:
                     arm = pc - self.mug_com[i_env]
                     inv_i = self._mug_inv_inertia_world(rot)
                     w_m = self._mug_w(i_env, arm, nw, inv_i)
-                    w_s = self.rs_inv_mass[i_env, i_s]
+                    w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
                     if w_m + w_s > 0:
-                        dlam = (rs - d) / (w_m + w_s)
+                        # at most max_depenetration_speed * h of correction per iteration: a deep
+                        # overlap (a driven palm, a finger at its stop) resolves over substeps, no launch
+                        dlam = ti.min(rs - d, self.cfg.max_depenetration_speed * self.h) / (w_m + w_s)
                         dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self._mug_point_prev(i_env, pc, rot))
                         corr = positional_friction(dp, nw, rs - d, self.cfg.static_friction, self.cfg.dynamic_friction)
                         imp = dlam * nw + corr / (w_m + w_s)  # on the sphere
                         lin = -imp
                         ang = arm.cross(-imp)
                         self.rs_imp[i_env, i_s] += imp
+                        self.rs_imp_sub[i_env, i_s] += imp
                         self.rs_mug_normal_imp[i_env, i_s] += dlam
             self.rs_mug_lin[i_env, i_s] = lin
             self.rs_mug_ang[i_env, i_s] = ang
@@ -473,7 +483,7 @@ class World:
                         dist = dvec.norm()
                         if 1e-9 < dist < r + rs:
                             n = dvec / dist
-                            w_s = self.rs_inv_mass[i_env, i_s]
+                            w_s = n.dot(self.rs_w[i_env, i_s] @ n)
                             dlam = (r + rs - dist) / (w_p + w_s)
                             xi += w_p * dlam * n
                             imp = -dlam * n
@@ -486,6 +496,7 @@ class World:
                 i_s = self.p_rs_index[i_env, i_p]
                 if i_s >= 0:
                     self.rs_imp[i_env, i_s] += self.p_rs_imp[i_env, i_p]
+                    self.rs_imp_sub[i_env, i_s] += self.p_rs_imp[i_env, i_p]
 
     @ti.kernel
     def _kernel_velocities(self):
@@ -550,6 +561,8 @@ class World:
             self._kernel_predict((k + 1) / n_sub)
             if substep_callback is not None:
                 substep_callback(k)
+            if self.cfg.max_robot_spheres > 0:
+                self._kernel_clear_substep_impulses()
             self.grid.build(self.x, self.num_active)
             for _ in range(self.iterations):
                 if self.fluid_mode:

@@ -1,0 +1,203 @@
+"""The robot in the world: the articulation exchanges contacts with the particle world every substep.
+
+Per substep (from the world's substep callback, after the world's prediction):
+  1. contact torques tau_c = sum_s J_s^T f_s from the impulses the world applied to the robot's
+     spheres in the previous substep (f_s = P_s / h^2);
+  2. the articulation steps (PD drives + gravity feed-forward + tau_c, implicit, effort-limited);
+  3. spheres that went into the floor or the bowl's stand are projected out in joint space through
+     the articulation's own (implicit) mass matrix: the arm rests on the floor, never passes through;
+  4. the spheres' new centres and, for the fingers, their effective inverse mass W = J M_f^-1 J^T
+     (M_f: the finger's 4 x 4 block of the implicit system, the arm and palm acting as a heavy base:
+     W = 0) go to the world, which then solves its contacts with them.
+So a finger pushes the mug only as hard as its drive (0.5 N m per joint) allows, and the mug pushes
+back on the fingers and the arm; nothing attaches the mug to the hand.
+"""
+
+import numpy as np
+import taichi as ti
+
+from dexpour_ti.physics.world import World
+from dexpour_ti.robot import constants
+from dexpour_ti.robot.dynamics import ArticulationDynamics
+from dexpour_ti.robot.model import RobotModel
+
+
+@ti.data_oriented
+class RobotInWorld:
+    """A `World` with the Franka + Allegro articulation coupled to it (one robot per env)."""
+
+    def __init__(self, world: World, model: RobotModel, *, gravity_compensation: bool = True) -> None:
+        if world.cfg.max_robot_spheres < model.num_spheres:
+            raise ValueError(f"the world needs max_robot_spheres >= {model.num_spheres}")
+        self.world = world
+        self.model = model
+        self.num_envs = B = world.num_envs
+        self.dyn = ArticulationDynamics(model, B, gravity=world.cfg.gravity)
+        self.kin = self.dyn.kin
+        self.h = world.cfg.dt
+        self.gravity_compensation = gravity_compensation
+        S, D = model.num_spheres, model.dof
+        self.num_spheres = S
+        # which finger (0-3) each sphere belongs to, -1 for the arm and the palm
+        finger = np.full(S, -1, np.int32)
+        dof_link = model.dof_link()
+        anc = model.ancestor_dofs()
+        for s in range(S):
+            link = model.sphere_link[s]
+            for f in range(4):
+                if anc[link, constants.NUM_ARM_DOF + 4 * f : constants.NUM_ARM_DOF + 4 * f + 4].any():
+                    finger[s] = f
+        self.sphere_finger = ti.field(ti.i32, shape=S)
+        self.sphere_finger.from_numpy(finger)
+        self.sphere_is_base = ti.field(ti.i32, shape=S)  # panda_link0 is bolted to the floor
+        self.sphere_is_base.from_numpy((model.sphere_link == model.link_index("panda_link0")).astype(np.int32))
+        del dof_link
+        self.finger_minv = ti.Matrix.field(4, 4, ti.f64, shape=(B, 4))
+        self.tau_gravity = ti.field(ti.f64, shape=(B, D))
+        self.work = ti.field(ti.f64, shape=(B, D))
+        self.jn = ti.field(ti.f64, shape=(B, D))
+        tips = [int(np.flatnonzero(model.sphere_link == model.link_index(t))[0]) for t in constants.FINGERTIP_LINKS]
+        self.tip_spheres = np.array(tips)
+        self.finger_of_sphere = finger
+        world.rs_radius.from_numpy(np.broadcast_to(model.sphere_radius.astype(np.float32),
+                                                   (B, world.num_robot_spheres)).copy()
+                                   if world.num_robot_spheres == S else self._padded_radii())
+
+    def _padded_radii(self) -> np.ndarray:
+        r = np.zeros((self.num_envs, self.world.num_robot_spheres), np.float32)
+        r[:, : self.num_spheres] = self.model.sphere_radius
+        return r
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def _kernel_contact_torques(self, inv_h2: ti.f64):
+        """tau_ff = gravity feed-forward + sum_s J_s^T f_s, f_s from last substep's sphere impulses."""
+        for i_env, i_d in ti.ndrange(self.num_envs, self.dyn.dof):
+            i_l = self.kin.dof_link[i_d]
+            axis = self.kin.link_rot[i_env, i_l] @ self.kin.link_axis[i_l]
+            o = self.kin.link_pos[i_env, i_l]
+            m = ti.Vector.zero(ti.f64, 3)
+            for i_s in range(self.num_spheres):
+                if self.kin.ancestor[self.kin.sphere_link[i_s], i_d] == 1:
+                    f = ti.cast(self.world.rs_imp_sub[i_env, i_s], ti.f64) * inv_h2
+                    m += (self.kin.sphere_pos[i_env, i_s] - o).cross(f)
+            self.dyn.tau_ff[i_env, i_d] = self.tau_gravity[i_env, i_d] + axis.dot(m)
+
+    @ti.kernel
+    def _kernel_floor(self, h: ti.f64):
+        """Project robot spheres out of the floor and the stand, in joint space (serial per env)."""
+        D = ti.static(self.dyn.dof)
+        for i_env in range(self.num_envs):
+            for i_s in range(self.num_spheres):
+                if self.sphere_is_base[i_s] == 0:
+                    p = self.kin.sphere_pos[i_env, i_s]
+                    r = self.kin.sphere_radius[i_s]
+                    for which in ti.static(range(2)):
+                        d, n = self.world._static_sdf(i_env, ti.cast(p, ti.f32), which)
+                        if d < r:
+                            nn = ti.cast(n, ti.f64)
+                            i_l = self.kin.sphere_link[i_s]
+                            for j in range(D):  # J_n = n^T J_s
+                                self.jn[i_env, j] = 0.0
+                                if self.kin.ancestor[i_l, j] == 1:
+                                    jl = self.kin.dof_link[j]
+                                    ax = self.kin.link_rot[i_env, jl] @ self.kin.link_axis[jl]
+                                    self.jn[i_env, j] = nn.dot(ax.cross(p - self.kin.link_pos[i_env, jl]))
+                            # x = A^-1 J_n^T with the Cholesky factor of the implicit system (dyn.A)
+                            for i in range(D):
+                                t = self.jn[i_env, i]
+                                for k in range(i):
+                                    t -= self.dyn.A[i_env, i, k] * self.work[i_env, k]
+                                self.work[i_env, i] = t / self.dyn.A[i_env, i, i]
+                            for k in range(D):
+                                i = D - 1 - k
+                                t = self.work[i_env, i]
+                                for j in range(i + 1, D):
+                                    t -= self.dyn.A[i_env, j, i] * self.work[i_env, j]
+                                self.work[i_env, i] = t / self.dyn.A[i_env, i, i]
+                            w = ti.cast(0.0, ti.f64)
+                            for j in range(D):
+                                w += self.jn[i_env, j] * self.work[i_env, j]
+                            if w > 1e-12:
+                                dl = (r - ti.cast(d, ti.f64)) / w
+                                for j in range(D):
+                                    dq = self.work[i_env, j] * dl
+                                    self.dyn.q[i_env, j] += dq
+                                    self.dyn.qd[i_env, j] += dq / h
+
+    @ti.kernel
+    def _kernel_write_spheres(self, h: ti.f64):
+        """Sphere centres and finger effective inverse masses to the world."""
+        for i_env, f in ti.ndrange(self.num_envs, 4):
+            m = ti.Matrix.zero(ti.f64, 4, 4)
+            for a in ti.static(range(4)):
+                for b in ti.static(range(4)):
+                    i = constants.NUM_ARM_DOF + 4 * f + a
+                    j = constants.NUM_ARM_DOF + 4 * f + b
+                    m[a, b] = self.dyn.M[i_env, i, j]
+                    if ti.static(a == b):
+                        m[a, b] += self.dyn.armature[i] + h * (self.dyn.kd[i] + self.dyn.damping[i]) + h * h * self.dyn.kp[i]
+            self.finger_minv[i_env, f] = m.inverse()
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
+            p = self.kin.sphere_pos[i_env, i_s]
+            self.world.rs_pos[i_env, i_s] = ti.cast(p, ti.f32)
+            w = ti.Matrix.zero(ti.f64, 3, 3)
+            f = self.sphere_finger[i_s]
+            if f >= 0:
+                jac = ti.Matrix.zero(ti.f64, 3, 4)
+                i_l = self.kin.sphere_link[i_s]
+                for a in ti.static(range(4)):
+                    j = constants.NUM_ARM_DOF + 4 * f + a
+                    if self.kin.ancestor[i_l, j] == 1:
+                        jl = self.kin.dof_link[j]
+                        col = (self.kin.link_rot[i_env, jl] @ self.kin.link_axis[jl]).cross(p - self.kin.link_pos[i_env, jl])
+                        for k in ti.static(range(3)):
+                            jac[k, a] = col[k]
+                w = jac @ self.finger_minv[i_env, f] @ jac.transpose()
+            self.world.rs_w[i_env, i_s] = ti.cast(w, ti.f32)
+
+    @ti.kernel
+    def _kernel_sync_prev(self):
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
+            self.world.rs_pos_prev[i_env, i_s] = self.world.rs_pos[i_env, i_s]
+
+    # ------------------------------------------------------------------ python API
+    def reset(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
+        """Set every env's joint state [rad, rad/s] (num_envs, 23); targets = q."""
+        self.dyn.set_state(q, qd)
+        self.dyn.set_targets(q)
+        self.kin._kernel_forward()
+        self.dyn._kernel_crba()
+        self._kernel_write_spheres(self.h)
+        self._kernel_sync_prev()
+
+    def set_targets(self, target: np.ndarray) -> None:
+        """Joint position targets [rad], (num_envs, 23), clipped to the limits."""
+        self.dyn.set_targets(target)
+
+    def _substep(self, k: int) -> None:
+        self._kernel_contact_torques(1.0 / (self.h * self.h))
+        self.dyn.step(self.h)
+        self._kernel_floor(self.h)
+        self.kin._kernel_forward()
+        self._kernel_write_spheres(self.h)
+
+    def step(self) -> None:
+        """One control period: gravity feed-forward at the current pose, then the world's substeps."""
+        if self.gravity_compensation:
+            self.tau_gravity.from_numpy(self.dyn.gravity_torques())
+        self.world.step(substep_callback=self._substep)
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.dyn.state()
+
+    def touch(self) -> dict[str, np.ndarray]:
+        """Mean contact with the mug over the last step: fingertip normal force [N] (num_envs, 4), its
+        flag, and per sphere-carrying link whether any of its spheres touched the mug."""
+        scale = 1.0 / (self.h * self.h * self.world.cfg.substeps)
+        normal = self.world.rs_mug_normal_imp.to_numpy()[:, : self.num_spheres] * scale
+        tip = normal[:, self.tip_spheres]
+        links = np.unique(self.model.sphere_link)
+        per_link = np.stack([(normal[:, self.model.sphere_link == link] > 0).any(axis=1) for link in links], axis=1)
+        return {"fingertip_force": tip, "fingertip_contact": tip > 0, "link_contact": per_link,
+                "link_names": [self.model.link_names[i] for i in links]}
