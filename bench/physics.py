@@ -1,11 +1,12 @@
 """Benchmark of the physics core: the prescribed-tilt pour of a filled mug into the bowl, batched.
 
     python bench/physics.py --mode {proxy,fluid} --num-envs N --particles K --seconds S \
-        --backend taichi-cpu --json OUT
+        [--scene {pour,robot}] --backend taichi-cpu --json OUT
 
 Prints (and writes with --json) one JSON object: mode, num_envs, particles, dt, substeps, sim_seconds,
 wall_seconds, env_steps_per_s, particle_substeps_per_s, peak_rss_mb, poured_fraction,
-spilled_fraction, compile_seconds (the first step, reported apart from the timed loop).
+spilled_fraction, compile_seconds (the first step, reported apart from the timed loop); with
+--scene robot (the robot + mug + contents + bowl under random joint targets) also dof.
 In fluid mode K sets the particle spacing so that a 70 % fill holds >= K particles; in proxy mode
 K is the number of proxy spheres (1-32) of the paper's APA, with the liquid's mass.
 """
@@ -72,6 +73,46 @@ def build(mode: str, num_envs: int, particles: int):
     return world, len(pts)
 
 
+def build_robot(mode: str, num_envs: int, particles: int):
+    """The full scene: robot + mug (filled) + bowl, the robot under random joint targets (new every 0.5 s)."""
+    from dexpour_ti.physics import scene
+    from dexpour_ti.physics.config import BowlGeometry, Liquid, MugGeometry, WorldConfig
+    from dexpour_ti.physics.world import World
+    from dexpour_ti.robot import constants
+    from dexpour_ti.robot.coupling import RobotInWorld
+    from dexpour_ti.robot.model import load_model
+
+    model = load_model()
+    mug = MugGeometry()
+    mug_pos = np.array(constants.MUG_NOMINAL_POSITION)
+    if mode == "fluid":
+        spacing = scene.spacing_for_count(mug, FILL, particles)
+        pts = scene.fill_cup(mug, FILL, spacing)
+        cfg = WorldConfig(num_envs=num_envs, max_particles=len(pts), liquid=Liquid.FLUID, particle_spacing=spacing,
+                          mug=mug, bowl=BowlGeometry(), max_robot_spheres=model.num_spheres)
+        mass = None
+    else:
+        pts = scene.place_spheres(mug, particles, 0.01)
+        cfg = WorldConfig(num_envs=num_envs, max_particles=particles, liquid=Liquid.PROXY, proxy_radius=0.01,
+                          mug=mug, bowl=BowlGeometry(), max_robot_spheres=model.num_spheres)
+        mass = FILL * mug.capacity * 1000.0 / particles
+    world = World(cfg)
+    world.set_bowl_position(None, (0.3, -0.4))
+    world.set_mug_pose(None, mug_pos)
+    world.set_particles(None, np.broadcast_to(scene.mug_to_world(pts, mug_pos), (num_envs, *pts.shape)), mass=mass)
+    robot = RobotInWorld(world, model)
+    robot.reset(np.broadcast_to(constants.HOME_QPOS, (num_envs, constants.DOF)).copy())
+    rng = np.random.default_rng(0)
+
+    def advance(k: int) -> None:
+        if k % 30 == 0:
+            robot.set_targets(rng.uniform(constants.POSITION_LOWER, constants.POSITION_UPPER,
+                                          size=(num_envs, constants.DOF)))
+        robot.step()
+
+    return world, len(pts), advance
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--mode", choices=("proxy", "fluid"), default="fluid")
@@ -79,29 +120,38 @@ def main() -> None:
     parser.add_argument("--particles", type=int, default=1500)
     parser.add_argument("--seconds", type=float, default=3.0, help="simulated seconds")
     parser.add_argument("--backend", default="taichi-cpu", choices=backend.BACKENDS)
+    parser.add_argument("--scene", choices=("pour", "robot"), default="pour",
+                        help="pour: the prescribed tilt; robot: the full scene under random joint targets")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     backend.init_backend(args.backend)
     import taichi as ti
 
-    world, n = build(args.mode, args.num_envs, args.particles)
+    if args.scene == "robot":
+        world, n, advance = build_robot(args.mode, args.num_envs, args.particles)
+    else:
+        world, n = build(args.mode, args.num_envs, args.particles)
+
+        def advance(k: int) -> None:
+            world.set_mug_target(None, POUR_ORIGIN, tilt_quat((k + 1) * world.cfg.ctrl_dt))
+            world.step()
+
     cfg = world.cfg
-    steps = max(1, round(args.seconds / cfg.ctrl_dt))
+    steps = max(2, round(args.seconds / cfg.ctrl_dt))
     t0 = time.perf_counter()
-    world.set_mug_target(None, POUR_ORIGIN, tilt_quat(cfg.ctrl_dt))
-    world.step()
+    advance(0)
     ti.sync()
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     for k in range(1, steps):
-        world.set_mug_target(None, POUR_ORIGIN, tilt_quat((k + 1) * cfg.ctrl_dt))
-        world.step()
+        advance(k)
     ti.sync()
     wall = time.perf_counter() - t0
     counts = world.liquid_counts()
     total = counts["total"].astype(float)
     out = {
         "mode": args.mode,
+        "scene": args.scene,
         "backend": args.backend,
         "num_envs": args.num_envs,
         "particles": n,
@@ -117,6 +167,8 @@ def main() -> None:
         "compile_seconds": round(compile_s, 2),
         "blown_up_envs": int(world.blown_up_envs().sum()),
     }
+    if args.scene == "robot":
+        out["dof"] = 23
     text = json.dumps(out)
     print(text)
     if args.json:
