@@ -24,12 +24,14 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 # The trainer (train/ppo.py) does not exist yet: until it does, the main job is the most complete
-# pipeline there is, the robot model: its summary, the home pose rendered to runs/robot/, and the
-# batched-kinematics benchmark. It does not train anything.
+# pipeline there is: the robot model's summary, the home pose drawn to runs/robot/, and the scripted
+# friction grasp of the filled mug in the coupled robot + particle world (runs/grasp/: pictures and
+# its lift / slip figures). It does not train anything.
 train: $(STAMP)
+	@echo "NOTE: there is no trainer yet; running the robot model and the scripted grasp instead."
 	$(PY) -m dexpour_ti.robot --info --backend $(BACKEND)
 	$(PY) viz/plot_robot.py --backend $(BACKEND) --out runs/robot/home_pose.png
-	$(PY) bench/kinematics.py --backend $(BACKEND) --num-envs 1024 --json runs/robot/bench_kinematics.json
+	$(PY) viz/grasp_demo.py --liquid proxy --backend $(BACKEND) --out runs/grasp
 
 bench: $(STAMP)
 	$(PY) bench/kinematics.py --backend $(BACKEND) --num-envs 4096 --json runs/bench_kinematics.json

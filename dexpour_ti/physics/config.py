@@ -155,7 +155,7 @@ class WorldConfig:
     maxDepenetrationVelocity): per iteration at most this times h of correction."""
     mug_contact_points: int = 24
     """Points per ring on the mug's bottom and top rims used for mug vs static contact."""
-    world_half_extent: float = 3.0
+    world_half_extent: float = 10.0
     """An env is flagged as blown up when anything leaves |x|, |y| < this or z outside [-0.5, this] [m]."""
     max_speed: float = 20.0
     """An env is flagged as blown up when a particle or the mug moves faster [m/s]."""

@@ -452,10 +452,15 @@ class World:
                     w_m = self._mug_w(i_env, arm, nw, inv_i)
                     w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
                     if w_m + w_s > 0:
-                        # at most max_depenetration_speed * h of correction per iteration: a deep
-                        # overlap (a driven palm, a finger at its stop) resolves over substeps, no launch
-                        dlam = ti.min(rs - d, self.cfg.max_depenetration_speed * self.h) / (w_m + w_s)
                         dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self._mug_point_prev(i_env, pc, rot))
+                        # at most max_depenetration_speed * h of correction per iteration: a deep overlap
+                        # (a finger at its stop) resolves over substeps without launching the mug. A
+                        # kinematic sphere (an arm link, the palm: w_s = 0) also resolves the overlap its
+                        # own approach made this substep, so a fast link pushes the mug, never through it
+                        allowed = self.cfg.max_depenetration_speed * self.h
+                        if w_s == 0:
+                            allowed += ti.max(-dp.dot(nw), 0.0)
+                        dlam = ti.min(rs - d, allowed) / (w_m + w_s)
                         corr = positional_friction(dp, nw, rs - d, self.cfg.static_friction, self.cfg.dynamic_friction)
                         imp = dlam * nw + corr / (w_m + w_s)  # on the sphere
                         lin = -imp

@@ -81,3 +81,86 @@ class ScriptedGrasp:
         q[constants.NUM_ARM_DOF :] = self.hand_target(t)
         self._q = q
         return q.copy()
+
+
+@dataclass(frozen=True)
+class GraspLog:
+    """Per control step: time [s], mug frame pose (num_envs, 3) / (num_envs, 4), palm SE3 per env,
+    particles inside the mug per env."""
+
+    times: list
+    mug_pos: list
+    mug_quat: list
+    palms: list
+    in_mug: list
+    world: object
+    robot: object
+    particles: int
+
+
+def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float = 0.7, spacing: float = 0.01,
+              num_proxies: int = 32, proxy_radius: float = 0.01, callback=None) -> GraspLog:
+    """Simulate the scripted grasp in one world, env e closing its hand iff closes[e]; the mug is
+    filled to `fill` with PBF fluid at `spacing` or with `num_proxies` spheres of the liquid's mass.
+    `callback(k, world, robot)` runs after every control step (pictures, progress)."""
+    from dexpour_ti.physics import scene
+    from dexpour_ti.physics.config import Liquid, MugGeometry, WorldConfig
+    from dexpour_ti.physics.world import World
+    from dexpour_ti.robot.coupling import RobotInWorld
+    from dexpour_ti.robot.model import load_model
+
+    model = load_model()
+    mug = MugGeometry()
+    n_env = len(closes)
+    mug_pos = np.array(constants.MUG_NOMINAL_POSITION)
+    if liquid == Liquid.PROXY:
+        pts = scene.place_spheres(mug, num_proxies, proxy_radius)
+        cfg = WorldConfig(num_envs=n_env, max_particles=len(pts), liquid=liquid, proxy_radius=proxy_radius, mug=mug,
+                          max_robot_spheres=model.num_spheres)
+        mass = fill * mug.capacity * 1000.0 / len(pts)
+    else:
+        pts = scene.fill_cup(mug, fill, spacing)
+        cfg = WorldConfig(num_envs=n_env, max_particles=len(pts), liquid=liquid, particle_spacing=spacing, mug=mug,
+                          max_robot_spheres=model.num_spheres)
+        mass = None
+    world = World(cfg)
+    world.set_mug_pose(None, mug_pos)
+    world.set_particles(None, np.broadcast_to(scene.mug_to_world(pts, mug_pos), (n_env, *pts.shape)), mass=mass)
+    robot = RobotInWorld(world, model)
+    scripts = [ScriptedGrasp(mug_pos, close=c) for c in closes]
+    robot.reset(np.stack([s.q0 for s in scripts]))
+    log = GraspLog([], [], [], [], [], world, robot, len(pts))
+    for k in range(int(round(duration / cfg.ctrl_dt))):
+        t = (k + 1) * cfg.ctrl_dt
+        robot.set_targets(np.stack([s.targets(t) for s in scripts]))
+        robot.step()
+        pos, quat = world.mug_pose()
+        q, _ = robot.state()
+        log.times.append(t)
+        log.mug_pos.append(pos.copy())
+        log.mug_quat.append(quat.copy())
+        log.palms.append([ik.frame_pose(q[e]) for e in range(n_env)])
+        log.in_mug.append(world.liquid_counts()["in_mug"].copy())
+        if callback is not None:
+            callback(k, world, robot)
+    return log
+
+
+def hold_metrics(log: GraspLog, env: int, t_hold: float = 4.7) -> dict[str, float]:
+    """Over the hold (from t_hold to the end): the largest slip of the mug in the palm frame [m] and
+    rotation in the palm [deg]; at the end: the tilt from vertical [deg] and the mug's height [m]."""
+    from dexpour_ti.physics.scene import quat_to_matrix
+
+    i0 = int(np.searchsorted(log.times, t_hold - 1e-9))
+
+    def rel(i):
+        palm = log.palms[i][env]
+        axis = quat_to_matrix(log.mug_quat[i][env])[:, 2]
+        return palm.rotation.T @ (log.mug_pos[i][env] - palm.translation), palm.rotation.T @ axis, axis
+
+    p0, a0, _ = rel(i0)
+    slip = max(float(np.linalg.norm(rel(i)[0] - p0)) for i in range(i0, len(log.times)))
+    turn = max(float(np.degrees(np.arccos(np.clip(rel(i)[1] @ a0, -1, 1)))) for i in range(i0, len(log.times)))
+    tilt = float(np.degrees(np.arccos(np.clip(rel(len(log.times) - 1)[2][2], -1, 1))))
+    return {"slip_m": slip, "rotation_in_palm_deg": turn, "tilt_deg": tilt,
+            "lift_m": float(log.mug_pos[-1][env][2]), "particles_lost": int(log.particles - log.in_mug[-1][env])}
