@@ -103,27 +103,42 @@ class RobotInWorld:
                                     jl = self.kin.dof_link[j]
                                     ax = self.kin.link_rot[i_env, jl] @ self.kin.link_axis[jl]
                                     self.jn[i_env, j] = nn.dot(ax.cross(p - self.kin.link_pos[i_env, jl]))
-                            # x = A^-1 J_n^T with the Cholesky factor of the implicit system (dyn.A)
-                            for i in range(D):
-                                t = self.jn[i_env, i]
-                                for k in range(i):
-                                    t -= self.dyn.A[i_env, i, k] * self.work[i_env, k]
-                                self.work[i_env, i] = t / self.dyn.A[i_env, i, i]
-                            for k in range(D):
-                                i = D - 1 - k
-                                t = self.work[i_env, i]
-                                for j in range(i + 1, D):
-                                    t -= self.dyn.A[i_env, j, i] * self.work[i_env, j]
-                                self.work[i_env, i] = t / self.dyn.A[i_env, i, i]
-                            w = ti.cast(0.0, ti.f64)
-                            for j in range(D):
-                                w += self.jn[i_env, j] * self.work[i_env, j]
-                            if w > 1e-12:
-                                dl = (r - ti.cast(d, ti.f64)) / w
+                            # x = A^-1 J_n^T with the Cholesky factor of the implicit system (dyn.A);
+                            # a joint the correction would push past its limit is taken out and the
+                            # correction solved again without it (twice at most), so the arm, not a
+                            # finger bent past its stop, lifts the sphere out of the floor
+                            for attempt in range(3):
+                                for i in range(D):
+                                    t = self.jn[i_env, i]
+                                    for k in range(i):
+                                        t -= self.dyn.A[i_env, i, k] * self.work[i_env, k]
+                                    self.work[i_env, i] = t / self.dyn.A[i_env, i, i]
+                                for k in range(D):
+                                    i = D - 1 - k
+                                    t = self.work[i_env, i]
+                                    for j in range(i + 1, D):
+                                        t -= self.dyn.A[i_env, j, i] * self.work[i_env, j]
+                                    self.work[i_env, i] = t / self.dyn.A[i_env, i, i]
+                                w = ti.cast(0.0, ti.f64)
                                 for j in range(D):
-                                    dq = self.work[i_env, j] * dl
-                                    self.dyn.q[i_env, j] += dq
-                                    self.dyn.qd[i_env, j] += dq / h
+                                    w += self.jn[i_env, j] * self.work[i_env, j]
+                                dl = ti.cast(0.0, ti.f64)
+                                if w > 1e-12:
+                                    dl = (r - ti.cast(d, ti.f64)) / w
+                                blocked = 0
+                                if attempt < 2:
+                                    for j in range(D):
+                                        qn = self.dyn.q[i_env, j] + self.work[i_env, j] * dl
+                                        if (qn < self.dyn.lower[j] or qn > self.dyn.upper[j]) and self.jn[i_env, j] != 0:
+                                            self.jn[i_env, j] = 0.0
+                                            blocked += 1
+                                if blocked == 0:
+                                    for j in range(D):
+                                        dq = self.work[i_env, j] * dl
+                                        self.dyn.q[i_env, j] = ti.min(ti.max(self.dyn.q[i_env, j] + dq, self.dyn.lower[j]),
+                                                                      self.dyn.upper[j])
+                                        self.dyn.qd[i_env, j] += dq / h
+                                    break
 
     @ti.kernel
     def _kernel_write_spheres(self, h: ti.f64):

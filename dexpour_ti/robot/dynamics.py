@@ -5,7 +5,7 @@ b(q, qd) = C(q, qd) qd + g(q) and inverse dynamics; the Composite Rigid Body Alg
 mass matrix M(q). Forward dynamics solves (M + diag(armature) + h Kd + h^2 Kp) qdd = rhs by Cholesky
 per env: joint-position PD drives are integrated implicitly (stable for any gain at the substep), a
 drive whose torque would exceed its effort limit is clamped and made explicit. Semi-implicit Euler,
-joint limits as inelastic stops. Pinocchio's crba / rnea / aba are the reference in the tests.
+joint velocities clamped to their limits, joint limits as inelastic stops. Pinocchio's crba / rnea / aba are the reference in the tests.
 """
 
 import numpy as np
@@ -40,6 +40,7 @@ class ArticulationDynamics:
         self.kp = ti.field(f64, shape=D)
         self.kd = ti.field(f64, shape=D)
         self.effort = ti.field(f64, shape=D)
+        self.vel_limit = ti.field(f64, shape=D)
         self.lower = ti.field(f64, shape=D)
         self.upper = ti.field(f64, shape=D)
         self.mass.from_numpy(model.link_mass)
@@ -50,6 +51,7 @@ class ArticulationDynamics:
         self.kp.from_numpy(constants.STIFFNESS.astype(np.float64))
         self.kd.from_numpy(constants.DAMPING.astype(np.float64))
         self.effort.from_numpy(constants.EFFORT_LIMIT.astype(np.float64))
+        self.vel_limit.from_numpy(constants.VELOCITY_LIMIT.astype(np.float64))
         self.lower.from_numpy(constants.POSITION_LOWER.astype(np.float64))
         self.upper.from_numpy(constants.POSITION_UPPER.astype(np.float64))
         # state and work arrays
@@ -219,6 +221,8 @@ class ArticulationDynamics:
                 self.qdd[i_env, i] = t / self.A[i_env, i, i]
             for i in range(D):
                 v = self.qd[i_env, i] + h * self.qdd[i_env, i]
+                if enforce_limits == 1:  # the joint velocity limits, as the robots' controllers enforce them
+                    v = ti.min(ti.max(v, -self.vel_limit[i]), self.vel_limit[i])
                 q = self.q[i_env, i] + h * v
                 if enforce_limits == 1:
                     if q < self.lower[i]:

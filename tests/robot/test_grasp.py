@@ -5,8 +5,8 @@ not lift it (nothing attaches the mug to the hand).
 Envs: proxy world env 0 = closing hand, env 1 = open hand (the control); fluid world = closing hand.
 
 Not yet asserted, only measured and printed: the issue's hold quality (slip in the palm < 5 mm,
-tilt < 5 deg). Measured today: proxies ~7 mm slip, ~3 deg rotation in the palm, 12 deg tilt from
-vertical; fluid ~18 mm slip (the grasp creeps under the sloshing load). See docs/physics.md.
+tilt < 5 deg). Measured today: proxies ~12 mm slip, ~3 deg rotation in the palm, 13 deg tilt from
+vertical; fluid ~17 mm slip (the grasp creeps under the sloshing load). See docs/physics.md.
 """
 
 from __future__ import annotations
