@@ -101,6 +101,8 @@ class World:
         self.rs_mug_normal_imp = ti.field(float, shape=(B, S))
         self.rs_mug_lin = ti.Vector.field(3, float, shape=(B, S))
         self.rs_mug_ang = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_near = ti.field(ti.i32, shape=(B, S))  # spheres near the particles (broad phase)
+        self.rs_near_count = ti.field(ti.i32, shape=B)
         self.p_rs_index = ti.field(ti.i32, shape=(B, N))
         self.p_rs_imp = ti.Vector.field(3, float, shape=(B, N))
         # health and accounting
@@ -473,15 +475,34 @@ class World:
 
     @ti.kernel
     def _kernel_robot_particles(self):
-        """Particles pushed out of robot spheres; impulses kept per particle, summed per env in order."""
+        """Particles pushed out of robot spheres; impulses kept per particle, summed per env in order.
+
+        Broad phase first: per env, the spheres that reach the particles' bounding box; only those are
+        tested against every particle.
+        """
         r = self.radius
+        for i_env in range(self.num_envs):
+            lo = ti.Vector([1e9, 1e9, 1e9])
+            hi = ti.Vector([-1e9, -1e9, -1e9])
+            for i_p in range(self.num_active[i_env]):
+                lo = ti.min(lo, self.x[i_env, i_p])
+                hi = ti.max(hi, self.x[i_env, i_p])
+            n = 0
+            for i_s in range(self.num_robot_spheres):
+                rs = self.rs_radius[i_env, i_s]
+                p = self.rs_pos[i_env, i_s]
+                if rs > 0 and (p > lo - rs - r).all() and (p < hi + rs + r).all():
+                    self.rs_near[i_env, n] = i_s
+                    n += 1
+            self.rs_near_count[i_env] = n
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             best = -1
             imp = ti.Vector.zero(float, 3)
             if i_p < self.num_active[i_env]:
                 xi = self.x[i_env, i_p]
                 w_p = 1.0 / self.particle_mass[i_env]
-                for i_s in range(self.num_robot_spheres):
+                for k in range(self.rs_near_count[i_env]):
+                    i_s = self.rs_near[i_env, k]
                     rs = self.rs_radius[i_env, i_s]
                     if rs > 0:
                         dvec = xi - self.rs_pos[i_env, i_s]

@@ -53,6 +53,8 @@ class RobotInWorld:
         self.sphere_is_base.from_numpy((model.sphere_link == model.link_index("panda_link0")).astype(np.int32))
         del dof_link
         self.finger_minv = ti.Matrix.field(4, 4, ti.f64, shape=(B, 4))
+        self.contact_list = ti.field(ti.i32, shape=(B, S))
+        self.contact_count = ti.field(ti.i32, shape=B)
         self.tau_gravity = ti.field(ti.f64, shape=(B, D))
         self.work = ti.field(ti.f64, shape=(B, D))
         self.jn = ti.field(ti.f64, shape=(B, D))
@@ -71,13 +73,25 @@ class RobotInWorld:
     # ------------------------------------------------------------------ kernels
     @ti.kernel
     def _kernel_contact_torques(self, inv_h2: ti.f64):
-        """tau_ff = gravity feed-forward + sum_s J_s^T f_s, f_s from last substep's sphere impulses."""
+        """tau_ff = gravity feed-forward + sum_s J_s^T f_s, f_s from last substep's sphere impulses.
+
+        First, per env, the list of spheres that were pushed at all (usually a handful), then the
+        torques from those only.
+        """
+        for i_env in range(self.num_envs):
+            n = 0
+            for i_s in range(self.num_spheres):
+                if self.world.rs_imp_sub[i_env, i_s].norm_sqr() > 0:
+                    self.contact_list[i_env, n] = i_s
+                    n += 1
+            self.contact_count[i_env] = n
         for i_env, i_d in ti.ndrange(self.num_envs, self.dyn.dof):
             i_l = self.kin.dof_link[i_d]
             axis = self.kin.link_rot[i_env, i_l] @ self.kin.link_axis[i_l]
             o = self.kin.link_pos[i_env, i_l]
             m = ti.Vector.zero(ti.f64, 3)
-            for i_s in range(self.num_spheres):
+            for k in range(self.contact_count[i_env]):
+                i_s = self.contact_list[i_env, k]
                 if self.kin.ancestor[self.kin.sphere_link[i_s], i_d] == 1:
                     f = ti.cast(self.world.rs_imp_sub[i_env, i_s], ti.f64) * inv_h2
                     m += (self.kin.sphere_pos[i_env, i_s] - o).cross(f)
