@@ -2,10 +2,8 @@
 than 2 mm in the floor. (The issue's figure is 64 envs x 2000 steps; CI runs 16 envs x 300 steps,
 `bench/physics.py --scene robot` runs the large case.)
 
-Measured but not yet asserted: how deep a robot sphere gets into the mug's wall. The arm and the palm
-are kinematic for the mug (infinite effective mass), so an arm driven hard against a mug standing on
-the floor squeezes it and overlaps its wall by about 1 cm; giving the arm spheres the arm's own
-effective mass is the fix still to make (docs/physics.md)."""
+Measured but not yet asserted: how deep a robot sphere gets into the mug's wall (about 1 cm today,
+2 mm wanted; docs/physics.md, "Known weaknesses")."""
 
 from __future__ import annotations
 
