@@ -10,7 +10,6 @@ C++ reference, one configuration at a time, for a ratio measured in the same run
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -18,6 +17,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _emit import emit  # noqa: E402
+
 from dexpour_ti import backend  # noqa: E402
 
 
@@ -77,11 +79,7 @@ def main() -> None:
         "fk_jac_per_s": round(fk_jac),
         "pinocchio_fk_per_s": round(pin_rate),
     }
-    text = json.dumps(out)
-    print(text)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+    emit(out, args.json)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ K is the number of proxy spheres (1-32) of the paper's APA, with the liquid's ma
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import resource
 import sys
@@ -24,6 +23,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _emit import emit  # noqa: E402
+
 from dexpour_ti import backend  # noqa: E402
 
 FILL = 0.7
@@ -169,11 +171,7 @@ def main() -> None:
     }
     if args.scene == "robot":
         out["dof"] = 23
-    text = json.dumps(out)
-    print(text)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
+    emit(out, args.json)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ import taichi as ti
 
 from dexpour_ti.physics.world import World
 from dexpour_ti.robot import constants
-from dexpour_ti.robot.dynamics import ArticulationDynamics
+from dexpour_ti.robot.dynamics import ArticulationDynamics, cholesky_solve
 from dexpour_ti.robot.model import RobotModel
 
 
@@ -122,17 +122,7 @@ class RobotInWorld:
                             # correction solved again without it (twice at most), so the arm, not a
                             # finger bent past its stop, lifts the sphere out of the floor
                             for attempt in range(3):
-                                for i in range(D):
-                                    t = self.jn[i_env, i]
-                                    for k in range(i):
-                                        t -= self.dyn.A[i_env, i, k] * self.work[i_env, k]
-                                    self.work[i_env, i] = t / self.dyn.A[i_env, i, i]
-                                for k in range(D):
-                                    i = D - 1 - k
-                                    t = self.work[i_env, i]
-                                    for j in range(i + 1, D):
-                                        t -= self.dyn.A[i_env, j, i] * self.work[i_env, j]
-                                    self.work[i_env, i] = t / self.dyn.A[i_env, i, i]
+                                cholesky_solve(self.dyn.A, i_env, self.jn, self.work, D)
                                 w = ti.cast(0.0, ti.f64)
                                 for j in range(D):
                                     w += self.jn[i_env, j] * self.work[i_env, j]

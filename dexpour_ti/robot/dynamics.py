@@ -18,6 +18,22 @@ from dexpour_ti.robot.model import RobotModel
 GRAVITY = (0.0, 0.0, -9.81)
 
 
+@ti.func
+def cholesky_solve(A: ti.template(), i_env, b: ti.template(), x: ti.template(), n: ti.template()):
+    """Solve L L^T x = b for env i_env, L the lower triangle of A[i_env] (as left by the factorisation)."""
+    for i in range(n):  # forward substitution
+        t = b[i_env, i]
+        for k in range(i):
+            t -= A[i_env, i, k] * x[i_env, k]
+        x[i_env, i] = t / A[i_env, i, i]
+    for k in range(n):  # back substitution
+        i = n - 1 - k
+        t = x[i_env, i]
+        for j in range(i + 1, n):
+            t -= A[i_env, j, i] * x[i_env, j]
+        x[i_env, i] = t / A[i_env, i, i]
+
+
 @ti.data_oriented
 class ArticulationDynamics:
     """M(q), b(q, qd) and PD-driven forward dynamics of `num_envs` robots (fields [num_envs, ...], f64)."""
@@ -208,17 +224,7 @@ class ArticulationDynamics:
                     for k in range(j):
                         t -= self.A[i_env, i, k] * self.A[i_env, j, k]
                     self.A[i_env, i, j] = t / ljj
-            for i in range(D):  # forward substitution
-                t = self.rhs[i_env, i]
-                for k in range(i):
-                    t -= self.A[i_env, i, k] * self.qdd[i_env, k]
-                self.qdd[i_env, i] = t / self.A[i_env, i, i]
-            for k in range(D):  # back substitution
-                i = D - 1 - k
-                t = self.qdd[i_env, i]
-                for j in range(i + 1, D):
-                    t -= self.A[i_env, j, i] * self.qdd[i_env, j]
-                self.qdd[i_env, i] = t / self.A[i_env, i, i]
+            cholesky_solve(self.A, i_env, self.rhs, self.qdd, D)
             for i in range(D):
                 v = self.qd[i_env, i] + h * self.qdd[i_env, i]
                 if enforce_limits == 1:  # the joint velocity limits, as the robots' controllers enforce them
