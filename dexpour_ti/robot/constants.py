@@ -91,11 +91,12 @@ PREGRASP_PALM_OFFSET = (-(MUG_OUTER_DIAMETER / 2 + 0.03), 0.06, MUG_HEIGHT / 2)
 HOME_PALM_OFFSET = (-0.10, 0.0, 0.05)
 
 #: Home pose [rad]: palm in SIDE_GRASP_PALM_ROTATION at pre-grasp + HOME_PALM_OFFSET for the nominal
-#: mug, fingers straight and open, thumb rotated to oppose them. Arm values solved with Pinocchio IK
+#: mug, fingers straight and open, thumb up out of the way (rotated to oppose the fingers it would
+#: sweep over the mug's rim at the pre-grasp pose and knock it over). Arm values solved with Pinocchio IK
 #: (dexpour_ti.robot.ik, elbow-up solution with the largest joint-limit margin, 0.73 rad);
 #: tests/robot/test_home.py checks the pose, floor clearance and reachability of the pre-grasp.
 HOME_QPOS = np.array(
     [-0.1514, 0.6448, 0.6935, -2.3386, -1.2169, 1.1030, 1.4655]  # arm, elbow up
     + [0.0, 0.1, 0.1, 0.1] * 3  # index, middle, ring: straight, slightly flexed
-    + [1.0, 0.2, 0.2, 0.2]  # thumb: rotated to oppose the fingers
+    + [0.263, 0.0, 0.0, 0.0]  # thumb: up, along the palm, clear of the mug's rim on the approach
 )

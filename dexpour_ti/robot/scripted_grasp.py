@@ -15,8 +15,8 @@ import pinocchio as pin
 
 from dexpour_ti.robot import constants, ik
 
-#: Hand posture for the approach: fingers nearly straight, thumb up and out of the way [rad].
-HAND_OPEN = np.array([0.0, 0.1, 0.1, 0.1] * 3 + [0.263, 0.0, 0.0, 0.0])
+#: Hand posture for the approach: the home pose's (fingers nearly straight, thumb up and out of the way).
+HAND_OPEN = constants.HOME_QPOS[constants.NUM_ARM_DOF :].copy()
 #: Thumb rotated to the mug's side, still straight.
 THUMB_SIDE = np.array([1.396, 0.0, 0.0, 0.0])
 #: Closing targets: beyond contact, so that the drives saturate at their effort limit and squeeze.
@@ -48,7 +48,6 @@ class ScriptedGrasp:
         self.contact = self.pre + np.array([0.03 - palm_to_wall, 0.0, 0.0])
         self.lifted = self.contact + np.array([0.0, 0.0, lift_height])
         self.q0 = constants.HOME_QPOS.copy()
-        self.q0[constants.NUM_ARM_DOF :] = HAND_OPEN
         self.home = ik.frame_pose(self.q0).translation.copy()
         self._q = self.q0.copy()
 
