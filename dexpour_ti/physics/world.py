@@ -618,7 +618,7 @@ class World:
         com[:, 2] = self.mug_com_height
         self.mug_com.from_numpy(com)
         self.kin_quat.from_numpy(np.tile(np.array([1.0, 0, 0, 0], np.float32), (B, 2, 1)))
-        mass = getattr(self, "pbf", None).mass if self.fluid_mode else 0.01
+        mass = self.pbf.mass if self.fluid_mode else 0.01  # proxies: set_particles(mass=...)
         self.particle_mass.from_numpy(np.full(B, mass, np.float32))
         self.set_floor_tilt(None, self.cfg.floor_tilt)
 

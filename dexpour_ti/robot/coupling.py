@@ -40,7 +40,6 @@ class RobotInWorld:
         self.num_spheres = S
         # which finger (0-3) each sphere belongs to, -1 for the arm and the palm
         finger = np.full(S, -1, np.int32)
-        dof_link = model.dof_link()
         anc = model.ancestor_dofs()
         for s in range(S):
             link = model.sphere_link[s]
@@ -51,7 +50,6 @@ class RobotInWorld:
         self.sphere_finger.from_numpy(finger)
         self.sphere_is_base = ti.field(ti.i32, shape=S)  # panda_link0 is bolted to the floor
         self.sphere_is_base.from_numpy((model.sphere_link == model.link_index("panda_link0")).astype(np.int32))
-        del dof_link
         self.finger_minv = ti.Matrix.field(4, 4, ti.f64, shape=(B, 4))
         self.contact_list = ti.field(ti.i32, shape=(B, S))
         self.contact_count = ti.field(ti.i32, shape=B)
@@ -60,15 +58,9 @@ class RobotInWorld:
         self.jn = ti.field(ti.f64, shape=(B, D))
         tips = [int(np.flatnonzero(model.sphere_link == model.link_index(t))[0]) for t in constants.FINGERTIP_LINKS]
         self.tip_spheres = np.array(tips)
-        self.finger_of_sphere = finger
-        world.rs_radius.from_numpy(np.broadcast_to(model.sphere_radius.astype(np.float32),
-                                                   (B, world.num_robot_spheres)).copy()
-                                   if world.num_robot_spheres == S else self._padded_radii())
-
-    def _padded_radii(self) -> np.ndarray:
-        r = np.zeros((self.num_envs, self.world.num_robot_spheres), np.float32)
-        r[:, : self.num_spheres] = self.model.sphere_radius
-        return r
+        radii = np.zeros((B, world.num_robot_spheres), np.float32)  # spheres beyond the robot's stay off
+        radii[:, :S] = model.sphere_radius
+        world.rs_radius.from_numpy(radii)
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
@@ -203,8 +195,9 @@ class RobotInWorld:
 
     def step(self) -> None:
         """One control period: gravity feed-forward at the current pose, then the world's substeps."""
-        if self.gravity_compensation:
-            self.tau_gravity.from_numpy(self.dyn.gravity_torques())
+        if self.gravity_compensation:  # on the device: no host round-trip per step
+            self.dyn.compute_gravity()
+            self.tau_gravity.copy_from(self.dyn.tau)
         self.world.step(substep_callback=self._substep)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:

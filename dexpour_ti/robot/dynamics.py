@@ -277,11 +277,15 @@ class ArticulationDynamics:
         self._kernel_rnea(self.qdd, 1, 1)
         return self.tau.to_numpy()
 
-    def gravity_torques(self) -> np.ndarray:
-        """g(q) [N m], (num_envs, 23): the feed-forward that holds the robot still."""
+    def compute_gravity(self) -> None:
+        """g(q) into the `tau` field, on the device (no copy to the host)."""
         self.kin._kernel_forward()
         self._kernel_zero(self.qdd)
         self._kernel_rnea(self.qdd, 0, 1)
+
+    def gravity_torques(self) -> np.ndarray:
+        """g(q) [N m], (num_envs, 23): the feed-forward that holds the robot still."""
+        self.compute_gravity()
         return self.tau.to_numpy()
 
     def step(self, h: float, *, drive: bool = True, enforce_limits: bool = True) -> None:
