@@ -106,8 +106,10 @@ class FluidParams:
     """Density of the liquid [kg/m^3]; a particle's mass is rest_density * spacing^3."""
     kernel_ratio: float = 1.6
     """Smoothing length h / particle spacing d."""
-    iterations: int = 2
-    """Density constraint iterations per substep."""
+    iterations: int = 4
+    """Constraint iterations per substep (density, and with them every contact of the world). Two
+    hold a still column (hydrostatic test) but let a mug held by the drive-limited hand buzz and
+    slide at lift-off (27 mm, 11 deg); four hold it (0.4 mm in a 3 s hold)."""
     relaxation: float = 0.01
     """CFM epsilon of Eq. 11 as a fraction of S0 = sum |grad C|^2 of an interior lattice particle."""
     scorr_k: float = 0.1
@@ -133,6 +135,9 @@ class WorldConfig:
     """Fluid particle spacing d [m] (the particle radius is d/2)."""
     proxy_radius: float = 0.01
     """Radius of a proxy sphere [m]."""
+    proxy_iterations: int = 4
+    """Constraint iterations per substep with proxy spheres. Two let the proxy pile rattle inside a
+    mug held by the hand (the rattle shakes the grip: 10-13 mm of creep in a 3 s hold); four calm it."""
     ctrl_dt: float = 1.0 / 60.0
     """Control period [s]: one `step()`."""
     substeps: int = 16
@@ -153,6 +158,9 @@ class WorldConfig:
     max_depenetration_speed: float = 0.5
     """Cap on how fast a robot sphere's overlap with the mug is resolved [m/s] (as PhysX's
     maxDepenetrationVelocity): per iteration at most this times h of correction."""
+    friction_anchor_margin: float = 1e-3
+    """A robot sphere keeps its static-friction anchor on the mug while within this gap [m] of the
+    wall (a contact that the last correction just pushed apart still sticks)."""
     mug_contact_points: int = 24
     """Points per ring on the mug's bottom and top rims used for mug vs static contact."""
     world_half_extent: float = 10.0

@@ -34,7 +34,7 @@ class World:
         S = self.num_robot_spheres = max(cfg.max_robot_spheres, 1)
         self.fluid_mode = cfg.liquid == Liquid.FLUID
         self.h = cfg.dt
-        self.iterations = max(cfg.fluid.iterations if self.fluid_mode else 2, 1)
+        self.iterations = max(cfg.fluid.iterations if self.fluid_mode else cfg.proxy_iterations, 1)
         self.radius = cfg.particle_radius
         # particles
         self.x = ti.Vector.field(3, float, shape=(B, N))
@@ -101,6 +101,14 @@ class World:
         self.rs_mug_normal_imp = ti.field(float, shape=(B, S))
         self.rs_mug_lin = ti.Vector.field(3, float, shape=(B, S))
         self.rs_mug_ang = ti.Vector.field(3, float, shape=(B, S))
+        # static-friction anchor of each sphere on the mug: the mug material point (mug frame) the sphere
+        # stuck to; valid while the contact persists and sticks, moved with the slider when it slides
+        self.rs_anchor = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_anchored = ti.field(ti.i32, shape=(B, S))
+        self.rs_normal_sub = ti.field(float, shape=(B, S))  # normal impulse from the mug, this substep
+        # where this substep's mug impulses will move the sphere (W P): the articulation realises it in
+        # the next substep; the iterations see it now, so the sphere's share is not corrected twice
+        self.rs_pending = ti.Vector.field(3, float, shape=(B, S))
         self.rs_near = ti.field(ti.i32, shape=(B, S))  # spheres near the particles (broad phase)
         self.rs_near_count = ti.field(ti.i32, shape=B)
         self.p_rs_index = ti.field(ti.i32, shape=(B, N))
@@ -242,6 +250,8 @@ class World:
         """After the articulation has read last substep's sphere impulses."""
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
             self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_normal_sub[i_env, i_s] = 0.0
+            self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
 
     @ti.kernel
     def _kernel_particle_statics(self):
@@ -436,16 +446,27 @@ class World:
 
     @ti.kernel
     def _kernel_robot_contacts(self):
-        """Robot spheres vs mug and particles (two-way through the spheres' effective inverse mass)."""
+        """Robot spheres vs mug (two-way through the spheres' effective inverse mass).
+
+        Friction is anchored: while a contact sticks, the tangential displacement is measured from the
+        mug material point the sphere first touched, not only over this substep, so a residual slip the
+        split (mug / finger) correction leaves behind is taken up later instead of accumulating as creep.
+        The Coulomb bound is the same: when the needed correction exceeds mu_s x depth the contact
+        slides with mu_k and its anchor moves along with it.
+        """
         r_in, r_out, height, bottom = self.mug_dims
+        mu_s, mu_k = self.cfg.static_friction, self.cfg.dynamic_friction
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
             lin = ti.Vector.zero(float, 3)
             ang = ti.Vector.zero(float, 3)
             rs = self.rs_radius[i_env, i_s]
+            touching = False
             if ti.static(self.has_mug) and rs > 0:
                 rot = self._mug_rot(i_env)
-                ps = self.rs_pos[i_env, i_s]
+                ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
                 d, n = sdf.cup_sdf(self._to_mug(i_env, ps, rot), r_in, r_out, height, bottom)
+                # an anchor outlives a contact the last correction just resolved (d a hair above rs)
+                touching = d < rs + self.cfg.friction_anchor_margin
                 if d < rs:
                     nw = rot @ n
                     pc = ps - d * nw
@@ -462,14 +483,39 @@ class World:
                         allowed = self.cfg.max_depenetration_speed * self.h
                         if w_s == 0:
                             allowed += ti.max(-dp.dot(nw), 0.0)
-                        dlam = ti.min(rs - d, allowed) / (w_m + w_s)
-                        corr = positional_friction(dp, nw, rs - d, self.cfg.static_friction, self.cfg.dynamic_friction)
-                        imp = dlam * nw + corr / (w_m + w_s)  # on the sphere
+                        depth = rs - d
+                        dlam = ti.min(depth, allowed) / (w_m + w_s)
+                        # where the sphere stuck on the mug: the anchor, or (a new contact) where the
+                        # contact point was on the mug at the start of this substep
+                        pa = pc - (dp - dp.dot(nw) * nw)
+                        if self.rs_anchored[i_env, i_s] == 1:
+                            pa = self.mug_com[i_env] + rot @ self.rs_anchor[i_env, i_s]
+                        dpt = (pc - pa) - (pc - pa).dot(nw) * nw
+                        t = dpt.norm()
+                        self.rs_normal_sub[i_env, i_s] += dlam
+                        imp_t = ti.Vector.zero(float, 3)  # tangential impulse on the sphere
+                        rest = ti.Vector.zero(float, 3)  # the slip allowed this iteration (sliding)
+                        tdir = dpt / ti.max(t, 1e-12)
+                        w_t = self._mug_w(i_env, arm, tdir, inv_i) + tdir.dot(self.rs_w[i_env, i_s] @ tdir)
+                        if t > 1e-12 and w_t > 0:
+                            # the impulse that cancels the slip, through the tangential effective mass,
+                            # within the Coulomb cone of this substep's normal impulse
+                            need = t / w_t
+                            bound = self.rs_normal_sub[i_env, i_s]
+                            mag = need if need <= mu_s * bound else ti.min(mu_k * bound, need)
+                            imp_t = -mag * tdir
+                            rest = dpt * (1.0 - mag / need)
+                        self.rs_anchor[i_env, i_s] = rot.transpose() @ (pa + rest - self.mug_com[i_env])
+                        self.rs_anchored[i_env, i_s] = 1
+                        imp = dlam * nw + imp_t  # on the sphere
                         lin = -imp
                         ang = arm.cross(-imp)
                         self.rs_imp[i_env, i_s] += imp
                         self.rs_imp_sub[i_env, i_s] += imp
                         self.rs_mug_normal_imp[i_env, i_s] += dlam
+                        self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp
+            if not touching:
+                self.rs_anchored[i_env, i_s] = 0
             self.rs_mug_lin[i_env, i_s] = lin
             self.rs_mug_ang[i_env, i_s] = ang
 
@@ -658,6 +704,8 @@ class World:
             self.kin_com[i_env, 1] = com
             self.kin_quat[i_env, 1] = q
             self.blown_up[i_env] = 0
+            for i_s in range(self.num_robot_spheres):
+                self.rs_anchored[i_env, i_s] = 0  # the mug was moved: no contact persists
 
     @ti.kernel
     def _kernel_set_kinematic_target(self, ids: ti.types.ndarray(), pos: ti.types.ndarray(), quat: ti.types.ndarray()):

@@ -1,8 +1,8 @@
 """A scripted side grasp of the standing mug: joint targets over time from Pinocchio IK.
 
 Phases (s): approach the pre-grasp pose [0, 1] -> swing the thumb to the mug's side [1, 1.5] ->
-palm to the mug wall [1.5, 2] -> close the fingers [2, 2.7] -> close the thumb [2.5, 3.2] ->
-lift [3.2, 4.7] -> hold. The hand is only ever commanded through joint targets; whatever holds
+palm to the mug wall [1.5, 2] -> close the fingers and the thumb together [2, 2.7] (closing the
+fingers first pushed the mug 4 cm sideways and tipped it) -> lift [3.2, 4.7], smoothstep -> hold. The hand is only ever commanded through joint targets; whatever holds
 the mug is contact friction. With `close=False` the fingers stay open (the control experiment).
 """
 
@@ -19,8 +19,16 @@ from dexpour_ti.robot import constants, ik
 HAND_OPEN = constants.HOME_QPOS[constants.NUM_ARM_DOF :].copy()
 #: Thumb rotated to the mug's side, still straight.
 THUMB_SIDE = np.array([1.396, 0.0, 0.0, 0.0])
-#: Closing targets: beyond contact, so that the drives saturate at their effort limit and squeeze.
-HAND_CLOSED = np.array([0.0, 1.0, 1.0, 1.0] * 3 + [1.396, 0.3, 1.0, 0.5])
+#: Closing targets: beyond contact, so that the drives saturate at their effort limit and squeeze. The
+#: thumb's meets the mug wall at about the height of the fingers' contact centroid (9-10 cm): higher, it
+#: tipped the mug 13 deg at lift-off.
+HAND_CLOSED = np.array([0.0, 1.0, 1.0, 1.0] * 3 + [1.396, 0.86, 1.0, 0.0])
+
+
+def smoothstep(s: float) -> float:
+    """0 -> 1 with zero slope at both ends (no velocity jump that would jerk the held mug)."""
+    s = float(np.clip(s, 0.0, 1.0))
+    return s * s * (3.0 - 2.0 * s)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -31,7 +39,7 @@ class GraspTimes:
     thumb: float = 1.5
     contact: float = 2.0
     fingers: float = 2.7
-    thumb_close: tuple[float, float] = (2.5, 3.2)
+    thumb_close: tuple[float, float] = (2.0, 2.7)
     lift: tuple[float, float] = (3.2, 4.7)
 
 
@@ -61,7 +69,7 @@ class ScriptedGrasp:
         if t < T.contact:
             return self.pre + (self.contact - self.pre) * (t - T.thumb) / (T.contact - T.thumb)
         a, b = T.lift
-        return self.contact + (self.lifted - self.contact) * float(np.clip((t - a) / (b - a), 0.0, 1.0))
+        return self.contact + (self.lifted - self.contact) * smoothstep((t - a) / (b - a))
 
     def hand_target(self, t: float) -> np.ndarray:
         """The 16 Allegro targets [rad] at time t [s]."""
