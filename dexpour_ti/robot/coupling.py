@@ -173,10 +173,11 @@ class RobotInWorld:
             self.world.rs_pos_prev[i_env, i_s] = self.world.rs_pos[i_env, i_s]
 
     # ------------------------------------------------------------------ python API
-    def reset(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
-        """Set every env's joint state [rad, rad/s] (num_envs, 23); targets = q."""
+    def reset(self, q: np.ndarray, qd: np.ndarray | None = None, targets: np.ndarray | None = None) -> None:
+        """Set every env's joint state [rad, rad/s] (num_envs, 23) and targets (default q). An env given
+        its current state back is left exactly as it was (the recomputed kinematics are the same)."""
         self.dyn.set_state(q, qd)
-        self.dyn.set_targets(q)
+        self.dyn.set_targets(q if targets is None else targets)
         self.kin._kernel_forward()
         self.dyn._kernel_crba()
         self._kernel_write_spheres(self.h)

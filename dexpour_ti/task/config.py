@@ -1,0 +1,204 @@
+"""Configuration of the DexPour task: scene, randomisation, reward weights and gates, curriculum.
+
+Every value the paper (Section III, IV-A) gives is used as given; where it is silent, the choice and
+its reason are written next to the field and gathered in docs/task.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from dexpour_ti.physics.config import Liquid
+
+#: The reward terms of Section III-A by stage, plus the curriculum's motion penalties and the goal
+#: reward of the "goal only" ablation. Names are the paper's.
+STAGE_TERMS: dict[int, tuple[str, ...]] = {
+    1: ("p_hand_cup_dist", "p_height_dist", "p_inter_finger"),
+    2: ("r_hand_cup_dist", "r_finger_cup_dist", "r_contact", "r_grasp"),
+    3: ("r_lift", "r_cup_dist", "p_tilt"),
+    4: ("r_tilt", "r_align"),
+}
+MOTION_TERMS: tuple[str, ...] = ("p_cup_lin_acc", "p_cup_lin_vel", "p_cup_ang_vel")
+GOAL_TERMS: tuple[str, ...] = ("r_goal",)
+TERM_NAMES: tuple[str, ...] = tuple(t for s in sorted(STAGE_TERMS) for t in STAGE_TERMS[s]) + MOTION_TERMS + GOAL_TERMS
+
+
+@dataclass(frozen=True, kw_only=True)
+class Gates:
+    """Thresholds of the binary stage triggers lambda, mu, v, rho (Eq. 3-6)."""
+
+    d_approach: float = 0.1
+    """lambda: palm centre to the mug's grasp point [m]."""
+    c_finger: int = 4
+    """mu: number of fingers (of 4) that must touch the mug."""
+    h_lift: float = 0.15
+    """v: height of the mug's bottom above the floor [m]."""
+    d_pour: float = 0.17
+    """rho: distance from the mug's opening to the target (bowl rim centre) [m]."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class RewardShape:
+    """Shapes of the terms the paper names without a formula (documented in docs/task.md)."""
+
+    hand_cup_scale: float = 10.0
+    """r_hand_cup_dist = exp(-scale * d) [1/m]."""
+    finger_cup_scale: float = 20.0
+    """r_finger_cup_dist = exp(-scale * mean fingertip gap to the mug wall) [1/m]."""
+    open_hand_distance: float = 0.08
+    """p_inter_finger = -max(0, this - mean thumb-to-fingertip distance) [m]: an open hand costs nothing."""
+    lift_cap: float = 0.5
+    """r_lift = min(height, cap) [m]: the paper lifts to at least 0.5 m, then the reward stops growing."""
+    tilt_peak_deg: float = 45.0
+    """r_tilt peaks when the rim is this far from horizontal [deg] (the paper: about 45)."""
+    tilt_width_deg: float = 20.0
+    """r_tilt = exp(-((tilt - peak) / width)^2)."""
+
+
+#: Default weights (docs/task.md gives the reasoning: r_lift is "a high multiple", penalties small).
+DEFAULT_WEIGHTS: dict[str, float] = {
+    "p_hand_cup_dist": 1.0,
+    "p_height_dist": 1.0,
+    "p_inter_finger": 1.0,
+    "r_hand_cup_dist": 1.0,
+    "r_finger_cup_dist": 1.0,
+    "r_contact": 0.1,
+    "r_grasp": 2.0,
+    "r_lift": 20.0,
+    "r_cup_dist": 2.0,
+    "p_tilt": 1.0,
+    "r_tilt": 2.0,
+    "r_align": 2.0,
+    "p_cup_lin_acc": 0.0,
+    "p_cup_lin_vel": 0.0,
+    "p_cup_ang_vel": 0.0,
+    "r_goal": 0.0,
+}
+
+
+@dataclass(frozen=True, kw_only=True)
+class CurriculumStage:
+    """One stage of Section III-C: how many proxy spheres fill the mug and how hard motion is penalised."""
+
+    until_iteration: int
+    """The stage lasts until this training iteration (the paper's 16k, 32k, 64k "steps", read as PPO
+    iterations, as the x axis of its Fig. 5, and as the stages' end points)."""
+    num_spheres: int
+    p_cup_lin_acc: float
+    """Weight of -|a_cup|^2 [per (m/s^2)^2]."""
+    p_cup_lin_vel: float
+    """Weight of -|v_cup|^2 [per (m/s)^2]."""
+    p_cup_ang_vel: float
+    """Weight of -|omega_cup|^2 [per (rad/s)^2]."""
+
+
+#: The paper's three stages: 1 sphere and low penalties -> higher penalties -> 32 spheres, high penalties.
+PAPER_CURRICULUM: tuple[CurriculumStage, ...] = (
+    CurriculumStage(until_iteration=16_000, num_spheres=1, p_cup_lin_acc=1e-4, p_cup_lin_vel=1e-3, p_cup_ang_vel=1e-3),
+    CurriculumStage(until_iteration=32_000, num_spheres=1, p_cup_lin_acc=1e-3, p_cup_lin_vel=1e-2, p_cup_ang_vel=1e-2),
+    CurriculumStage(until_iteration=64_000, num_spheres=32, p_cup_lin_acc=1e-2, p_cup_lin_vel=1e-1, p_cup_ang_vel=1e-1),
+)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Randomisation:
+    """Per-reset ranges (uniform, +- half widths) around the nominal scene."""
+
+    mug_xy: tuple[float, float] = (0.03, 0.03)
+    """Mug position offset [m] (x, y). The mug is rotationally symmetric: no yaw."""
+    bowl_xy: tuple[float, float] = (0.03, 0.03)
+    """Bowl position offset [m] (x, y)."""
+    joint_noise: float = 0.02
+    """Uniform noise on the home pose's joints [rad]."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class TaskConfig:
+    """The DexPour scene and MDP."""
+
+    num_envs: int = 4
+    liquid: Liquid = Liquid.PROXY
+    num_spheres: int = 32
+    """Proxy spheres in the mug (1-32); the curriculum overrides it while it runs."""
+    fill: float = 0.7
+    """Fill level of the mug (fraction of its capacity), in (0, 0.9]."""
+    particle_spacing: float = 0.01
+    """PBF particle spacing [m] (fluid mode)."""
+    proxy_radius: float = 0.01
+    """Proxy sphere radius [m]."""
+    episode_seconds: float = 12.0
+    """Time limit [s] (the paper does not give one; the scripted expert needs about 9 s)."""
+    action_mode: str = "joint"
+    """"joint": relative targets for the 23 joints (the paper); "palm": 6 palm pose deltas + 16 fingers."""
+    arm_action_scale: float = 0.05
+    """Largest change of an arm joint target per control step [rad] (action 1.0)."""
+    hand_action_scale: float = 0.1
+    """Largest change of a hand joint target per control step [rad]."""
+    palm_action_scale: tuple[float, float] = (0.01, 0.05)
+    """Palm mode: largest translation [m] and rotation [rad] per control step."""
+    mug_nominal_xy: tuple[float, float] = (0.55, 0.0)
+    """Mug standing on the floor in front of the robot [m]."""
+    bowl_nominal_xy: tuple[float, float] = (0.62, -0.36)
+    """Bowl stand's foot centre [m]: beside the mug on the fingers' side, clear of the approach."""
+    randomisation: Randomisation = field(default_factory=Randomisation)
+    gates: Gates = field(default_factory=Gates)
+    shape: RewardShape = field(default_factory=RewardShape)
+    weights: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
+    curriculum: tuple[CurriculumStage, ...] | None = PAPER_CURRICULUM
+    """None: no curriculum: `num_spheres` spheres and the motion penalties of `weights` throughout."""
+    success_in_mug_fraction: float = 0.05
+    """The episode ends as a success when at most this fraction of the liquid is still in the mug and
+    more of it is in the bowl than spilled."""
+    workspace_radius: float = 1.2
+    """The episode fails when the mug leaves this horizontal radius around the robot base [m]."""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
+        if not isinstance(self.liquid, Liquid):
+            raise ValueError(f"liquid must be a Liquid, got {self.liquid!r}")
+        if not (0.0 < self.fill <= 0.9) or not math.isfinite(self.fill):
+            raise ValueError(f"fill level must be in (0, 0.9] (a fraction of the mug's capacity), got {self.fill}")
+        if not 1 <= self.num_spheres <= 32:
+            raise ValueError(f"num_spheres must be in 1..32, got {self.num_spheres}")
+        if self.action_mode not in ("joint", "palm"):
+            raise ValueError(f"action_mode must be 'joint' or 'palm', got {self.action_mode!r}")
+        unknown = set(self.weights) - set(TERM_NAMES)
+        if unknown:
+            raise ValueError(f"unknown reward terms {sorted(unknown)}; known: {TERM_NAMES}")
+        if self.episode_seconds <= 0:
+            raise ValueError("episode_seconds must be > 0")
+        if self.curriculum is not None and not self.curriculum:
+            raise ValueError("curriculum must be None or a non-empty tuple of stages")
+
+    def weight(self, term: str) -> float:
+        return float(self.weights.get(term, 0.0))
+
+
+def _only(weights: dict[str, float], stages: tuple[int, ...]) -> dict[str, float]:
+    keep = {t for s in stages for t in STAGE_TERMS[s]} | set(MOTION_TERMS)
+    return {k: (v if k in keep else 0.0) for k, v in weights.items()}
+
+
+#: The paper's seven configurations (Section V-B), as (weights, curriculum on?).
+ABLATIONS: dict[str, tuple[dict[str, float], bool]] = {
+    "full_curriculum": (dict(DEFAULT_WEIGHTS), True),
+    # without the curriculum the policy meets the last stage's penalties from the start
+    "full": ({**DEFAULT_WEIGHTS, **{t: getattr(PAPER_CURRICULUM[-1], t) for t in MOTION_TERMS}}, False),
+    "stages_123": (_only(DEFAULT_WEIGHTS, (1, 2, 3)), True),
+    "stages_124": (_only(DEFAULT_WEIGHTS, (1, 2, 4)), True),
+    "stages_134": (_only(DEFAULT_WEIGHTS, (1, 3, 4)), True),
+    "stages_234": (_only(DEFAULT_WEIGHTS, (2, 3, 4)), True),
+    "goal_only": ({**{k: 0.0 for k in DEFAULT_WEIGHTS}, "r_goal": 100.0}, False),
+}
+
+
+def ablation(name: str, base: TaskConfig | None = None) -> TaskConfig:
+    """`base` with the reward preset `name` (one of ABLATIONS) applied."""
+    if name not in ABLATIONS:
+        raise ValueError(f"unknown ablation {name!r}; choose from {sorted(ABLATIONS)}")
+    weights, curriculum = ABLATIONS[name]
+    base = base or TaskConfig()
+    return replace(base, weights=dict(weights), curriculum=base.curriculum if curriculum else None)

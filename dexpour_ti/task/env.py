@@ -1,0 +1,300 @@
+"""DexPour as a native `gymnasium.vector.VectorEnv`: num_envs worlds in one solver, autoreset in the
+same step (`final_obs` / `final_info` for the envs that ended), per-env seeding and subset resets.
+
+Observation layout: `OBS_LAYOUT` (docs/task.md lists every index). Actions: "joint" mode, 23 values
+in [-1, 1], each the change of that joint's position target this step in units of its scale (arm
+0.05 rad, hand 0.1 rad by default; targets accumulate from the previous target, clipped to the
+limits); "palm" mode, 6 palm pose deltas (translation, rotation vector, world frame) solved to arm
+targets by Pinocchio IK, plus the 16 finger deltas.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pinocchio as pin
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+from dexpour_ti.physics import scene
+from dexpour_ti.physics.config import BowlGeometry, Liquid, MugGeometry, WorldConfig
+from dexpour_ti.physics.world import World
+from dexpour_ti.robot import constants, ik
+from dexpour_ti.robot.coupling import RobotInWorld
+from dexpour_ti.robot.model import load_model
+from dexpour_ti.task import rewards
+from dexpour_ti.task.config import MOTION_TERMS, TERM_NAMES, TaskConfig
+from dexpour_ti.task.metrics import EpisodeTracker
+
+D = len(constants.JOINT_NAMES)
+NUM_HAND_DOF = D - constants.NUM_ARM_DOF
+
+
+def obs_layout(action_dim: int) -> dict[str, slice]:
+    """Name -> slice of the observation vector (identical for proxies and fluid)."""
+    sizes = [("q", D), ("qd", D), ("fingertips", 12), ("mug_pos", 3), ("mug_quat", 4), ("mug_vel", 3),
+             ("mug_omega", 3), ("target", 3), ("liquid_centroid", 3), ("fingertip_touch", 4),
+             ("prev_action", action_dim)]
+    out, i = {}, 0
+    for name, n in sizes:
+        out[name] = slice(i, i + n)
+        i += n
+    return out
+
+
+class DexPourVecEnv(VectorEnv):
+    """The pouring task over `cfg.num_envs` envs on the current Taichi backend (`init_backend` first)."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, cfg: TaskConfig = TaskConfig()) -> None:
+        self.cfg = cfg
+        self.num_envs = B = cfg.num_envs
+        self.mug = MugGeometry()
+        self.bowl = BowlGeometry()
+        self.model = load_model()
+        if cfg.liquid == Liquid.PROXY:
+            capacity = 32
+        else:
+            capacity = scene.fill_count(self.mug, cfg.fill, cfg.particle_spacing)
+            if capacity < 1:
+                raise ValueError(f"fill {cfg.fill} at spacing {cfg.particle_spacing} m gives no particle")
+        wcfg = WorldConfig(num_envs=B, max_particles=capacity, liquid=cfg.liquid, mug=self.mug, bowl=self.bowl,
+                           particle_spacing=cfg.particle_spacing, proxy_radius=cfg.proxy_radius,
+                           max_robot_spheres=self.model.num_spheres)
+        self.world = World(wcfg)
+        self.robot = RobotInWorld(self.world, self.model)
+        self.ctrl_dt = wcfg.ctrl_dt
+        self.max_steps = int(round(cfg.episode_seconds / self.ctrl_dt))
+        # action space
+        self.action_dim = D if cfg.action_mode == "joint" else 6 + NUM_HAND_DOF
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (self.action_dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (B, self.action_dim), np.float32)
+        self.layout = obs_layout(self.action_dim)
+        n_obs = max(s.stop for s in self.layout.values())
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (B, n_obs), np.float32)
+        self.joint_scale = np.array([cfg.arm_action_scale] * constants.NUM_ARM_DOF
+                                    + [cfg.hand_action_scale] * NUM_HAND_DOF)
+        # robot bookkeeping
+        self.palm_link = self.model.link_index(constants.PALM_LINK)
+        self.tip_links = [self.model.link_index(t) for t in constants.FINGERTIP_LINKS]
+        links = self.robot.touch()["link_names"]
+        finger_of_link = []
+        for name in links:
+            li = self.model.link_index(name)
+            spheres = np.flatnonzero(self.model.sphere_link == li)
+            finger_of_link.append(int(self.robot.sphere_finger.to_numpy()[spheres[0]]))
+        self.finger_of_link = np.array(finger_of_link)
+        # state
+        self.stage = 0
+        self.num_spheres = cfg.num_spheres
+        self.weights = dict(cfg.weights)
+        if cfg.curriculum is not None:
+            self.set_stage(0)
+        self._rngs = [np.random.default_rng(cfg.seed + i) for i in range(B)]
+        self.targets = np.tile(constants.HOME_QPOS, (B, 1))
+        self.prev_action = np.zeros((B, self.action_dim))
+        self.steps = np.zeros(B, np.int64)
+        self.mug_vel_prev = np.zeros((B, 3))
+        self.bowl_xy = np.tile(np.asarray(cfg.bowl_nominal_xy, float), (B, 1))
+        self.particle_count = np.zeros(B, np.int64)
+        self.tracker = EpisodeTracker(B, list(TERM_NAMES))
+        self._palm_targets: list[pin.SE3 | None] = [None] * B
+        self._last = None
+
+    # ------------------------------------------------------------------ curriculum
+    def set_stage(self, stage: int) -> None:
+        """Move to curriculum stage `stage` (0-based): its sphere count (from the next reset of each env)
+        and its motion penalty weights (at once)."""
+        if self.cfg.curriculum is None:
+            raise ValueError("this env has no curriculum (TaskConfig.curriculum is None)")
+        if not 0 <= stage < len(self.cfg.curriculum):
+            raise ValueError(f"stage must be in 0..{len(self.cfg.curriculum) - 1}, got {stage}")
+        st = self.cfg.curriculum[stage]
+        self.stage = stage
+        self.num_spheres = st.num_spheres
+        for t in MOTION_TERMS:
+            self.weights[t] = float(getattr(st, t))
+
+    # ------------------------------------------------------------------ resets
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        """Reset all envs (or `options["env_ids"]`); seed: one int (env i gets seed + i) or one per env."""
+        env_ids = np.arange(self.num_envs) if not options or "env_ids" not in options else np.asarray(
+            options["env_ids"], np.int64)
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if np.isscalar(seed) else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be an int or {self.num_envs} ints, got {len(seeds)}")
+            for i in env_ids:
+                self._rngs[i] = np.random.default_rng(seeds[i])
+        self.reset_envs(env_ids)
+        obs = self._observe()
+        return obs, {}
+
+    def reset_envs(self, env_ids: np.ndarray) -> None:
+        """Re-randomise and restart the listed envs; the others are not touched."""
+        env_ids = np.asarray(env_ids, np.int64)
+        if len(env_ids) == 0:
+            return
+        cfg = self.cfg
+        r = cfg.randomisation
+        mug_xy, bowl_xy, q0 = [], [], []
+        for i in env_ids:
+            g = self._rngs[i]
+            mug_xy.append(np.asarray(cfg.mug_nominal_xy) + g.uniform(-1, 1, 2) * np.asarray(r.mug_xy))
+            bowl_xy.append(np.asarray(cfg.bowl_nominal_xy) + g.uniform(-1, 1, 2) * np.asarray(r.bowl_xy))
+            q0.append(np.clip(constants.HOME_QPOS + g.uniform(-1, 1, D) * r.joint_noise,
+                              constants.POSITION_LOWER, constants.POSITION_UPPER))
+        mug_xy, bowl_xy, q0 = np.array(mug_xy), np.array(bowl_xy), np.array(q0)
+        mug_pos = np.concatenate([mug_xy, np.zeros((len(env_ids), 1))], axis=1)
+        self.world.set_mug_pose(env_ids, mug_pos)
+        self.world.set_bowl_position(env_ids, bowl_xy)
+        self.bowl_xy[env_ids] = bowl_xy
+        if cfg.liquid == Liquid.PROXY:
+            n = self.num_spheres
+            local = scene.place_spheres(self.mug, n, cfg.proxy_radius)
+            mass = cfg.fill * self.mug.capacity * 1000.0 / n
+            pts = np.stack([scene.mug_to_world(local, p) for p in mug_pos])
+            self.world.set_particles(env_ids, pts, mass=mass)
+        else:
+            local = scene.fill_cup(self.mug, cfg.fill, cfg.particle_spacing)
+            pts = np.stack([scene.mug_to_world(local, p) for p in mug_pos])
+            self.world.set_particles(env_ids, pts)
+        self.particle_count[env_ids] = pts.shape[1]
+        q_all, qd_all = self.robot.state()
+        q_all[env_ids] = q0
+        qd_all[env_ids] = 0.0
+        self.targets[env_ids] = q0
+        self.robot.reset(q_all, qd_all, targets=self.targets)
+        self.prev_action[env_ids] = 0.0
+        self.steps[env_ids] = 0
+        self.mug_vel_prev[env_ids] = 0.0
+        self.tracker.reset(env_ids)
+        for i in env_ids:
+            self._palm_targets[i] = None
+
+    # ------------------------------------------------------------------ stepping
+    def _check_action(self, actions) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, self.action_dim):
+            raise ValueError(f"actions must have shape ({self.num_envs}, {self.action_dim}) "
+                             f"[{self.cfg.action_mode} mode], got {a.shape}")
+        bad = ~np.isfinite(a).all(axis=1)
+        if bad.any():
+            raise ValueError(f"actions of envs {np.flatnonzero(bad).tolist()} contain NaN or inf")
+        return np.clip(a, -1.0, 1.0)
+
+    def _apply_action(self, a: np.ndarray) -> None:
+        if self.cfg.action_mode == "joint":
+            self.targets = self.targets + a * self.joint_scale
+        else:
+            q, _ = self.robot.state()
+            dp_max, dr_max = self.cfg.palm_action_scale
+            for i in range(self.num_envs):
+                if self._palm_targets[i] is None:
+                    self._palm_targets[i] = ik.frame_pose(self.targets[i])
+                T = self._palm_targets[i]
+                T = pin.SE3(pin.exp3(a[i, 3:6] * dr_max) @ T.rotation, T.translation + a[i, :3] * dp_max)
+                self._palm_targets[i] = T
+                sol, _ = ik.solve_pose(self.targets[i], T, iters=10)
+                self.targets[i, : constants.NUM_ARM_DOF] = sol[: constants.NUM_ARM_DOF]
+            self.targets[:, constants.NUM_ARM_DOF :] += a[:, 6:] * self.cfg.hand_action_scale
+        self.targets = np.clip(self.targets, constants.POSITION_LOWER, constants.POSITION_UPPER)
+        self.robot.set_targets(self.targets)
+
+    def step(self, actions):
+        a = self._check_action(actions)
+        self._apply_action(a)
+        self.robot.step()
+        self.steps += 1
+        self.prev_action = a
+        st = self._reward_state()
+        rew = rewards.compute(st, self.cfg, self.weights)
+        counts = self._last["counts"]
+        total = np.maximum(self.particle_count, 1)
+        in_mug = counts["in_mug"] / total
+        in_bowl = counts["in_bowl"] / total
+        spilled = counts["spilled"] / total
+        blown = self.world.blown_up_envs().astype(bool)
+        obs = self._observe()
+        bad_obs = ~np.isfinite(obs).all(axis=1)
+        blown |= bad_obs
+        mug_xy = np.linalg.norm(st.mug_pos[:, :2], axis=1)
+        fallen = (st.mug_pos[:, 2] < 0.05) & (st.mug_axis[:, 2] < np.cos(np.radians(60.0)))
+        left = mug_xy > self.cfg.workspace_radius
+        success = (in_mug <= self.cfg.success_in_mug_fraction) & (in_bowl > spilled)
+        terminated = success | fallen | left | blown
+        truncated = (self.steps >= self.max_steps) & ~terminated
+        reward = np.where(blown, 0.0, rew.total)
+        obs[blown] = 0.0
+        self.tracker.update(rew, st, in_bowl, spilled, self.ctrl_dt, blown)
+        info: dict[str, Any] = {
+            "reward_terms": {k: v.copy() for k, v in rew.weighted.items()},
+            "reward_raw": {k: v.copy() for k, v in rew.raw.items()},
+            "gates": {k: v.copy() for k, v in rew.gates.items()},
+            "transfer_efficiency": in_bowl, "spilled_fraction": spilled, "in_mug_fraction": in_mug,
+            "success": success, "blown_up": blown, "stage": np.full(self.num_envs, self.stage),
+        }
+        done = terminated | truncated
+        if done.any():
+            ids = np.flatnonzero(done)
+            final_info = self.tracker.episode_info(ids, success=success, fallen=fallen, left=left, blown=blown)
+            final_obs = np.zeros_like(obs)
+            final_obs[ids] = obs[ids]
+            info["final_obs"] = final_obs
+            info["_final_obs"] = done.copy()
+            info["final_info"] = final_info
+            info["_final_info"] = done.copy()
+            self.reset_envs(ids)
+            obs[ids] = self._observe()[ids]
+        return obs, reward.astype(np.float64), terminated, truncated, info
+
+    # ------------------------------------------------------------------ reading the state
+    def _reward_state(self) -> rewards.RewardState:
+        links = self.robot.kin.link_positions()
+        pos, quat = self.world.mug_pose()
+        vel, omega = self.world.mug_velocity()
+        rot = np.stack([scene.quat_to_matrix(q) for q in quat])
+        touch = self.robot.touch()
+        lc = touch["link_contact"]
+        finger_touch = np.stack([lc[:, self.finger_of_link == f].any(axis=1) for f in range(4)], axis=1)
+        counts = self.world.liquid_counts()
+        total = np.maximum(self.particle_count, 1)
+        acc = (vel - self.mug_vel_prev) / self.ctrl_dt
+        self.mug_vel_prev = vel.astype(np.float64).copy()
+        target = np.concatenate([self.bowl_xy, np.full((self.num_envs, 1), self.bowl.rim_height)], axis=1)
+        st = rewards.RewardState(
+            palm=links[:, self.palm_link].astype(np.float64), tips=links[:, self.tip_links].astype(np.float64),
+            mug_pos=pos.astype(np.float64), mug_axis=rot[:, :, 2], mug_vel=vel.astype(np.float64),
+            mug_omega=omega.astype(np.float64), mug_acc=acc, target=target,
+            finger_touch=finger_touch, link_contacts=lc[:, self.finger_of_link >= 0].sum(axis=1),
+            in_bowl_fraction=counts["in_bowl"] / total, mug_radius=self.mug.outer_radius,
+            mug_height=self.mug.height)
+        self._last = {"state": st, "quat": quat, "touch": touch, "counts": counts}
+        return st
+
+    def _observe(self) -> np.ndarray:
+        q, qd = self.robot.state()
+        links = self.robot.kin.link_positions()
+        pos, quat = self.world.mug_pose()
+        vel, omega = self.world.mug_velocity()
+        rot = np.stack([scene.quat_to_matrix(qq) for qq in quat])
+        x = self.world.particle_positions()
+        n = self.world.num_active_particles()
+        centroid = np.stack([x[i, : max(n[i], 1)].mean(axis=0) for i in range(self.num_envs)])
+        grasp_point = pos + 0.5 * self.mug.height * rot[:, :, 2]
+        touch = self.robot.touch()["fingertip_contact"].astype(np.float32)
+        target = np.concatenate([self.bowl_xy, np.full((self.num_envs, 1), self.bowl.rim_height)], axis=1)
+        parts = {"q": q, "qd": qd, "fingertips": links[:, self.tip_links].reshape(self.num_envs, 12),
+                 "mug_pos": pos, "mug_quat": quat, "mug_vel": vel, "mug_omega": omega, "target": target,
+                 "liquid_centroid": centroid - grasp_point, "fingertip_touch": touch, "prev_action": self.prev_action}
+        obs = np.zeros(self.observation_space.shape, np.float32)
+        for k, sl in self.layout.items():
+            obs[:, sl] = parts[k]
+        return obs
+
+    def close_extras(self, **kwargs) -> None:
+        pass
