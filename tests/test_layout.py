@@ -1,4 +1,5 @@
-"""One-way imports: physics, fluid and robot code never import the task, trainer or RL libraries."""
+"""One-way imports: physics, fluid and robot code never import the task, trainer or RL libraries; the
+task never imports torch or the trainer, and stable-baselines3 only in its adapter (task/sb3.py)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ FORBIDDEN = {
     "robot": {"gymnasium", "torch", "stable_baselines3", "dexpour_ti.task", "train", "viz"},
     "task": {"torch", "stable_baselines3", "train", "viz"},
 }
+ALLOWED = {("task", "sb3.py"): {"stable_baselines3"}}
 
 
 def _imports(path: Path) -> set[str]:
@@ -32,5 +34,5 @@ def test_no_upward_imports(package):
     assert files, f"dexpour_ti/{package} has no modules"
     for f in files:
         for name in _imports(f):
-            for bad in FORBIDDEN[package]:
+            for bad in FORBIDDEN[package] - ALLOWED.get((package, f.name), set()):
                 assert not (name == bad or name.startswith(bad + ".")), f"{f.relative_to(ROOT)} imports {name}"

@@ -135,6 +135,10 @@ class WorldConfig:
     """Fluid particle spacing d [m] (the particle radius is d/2)."""
     proxy_radius: float = 0.01
     """Radius of a proxy sphere [m]."""
+    proxy_friction: float = 0.1
+    """Coulomb coefficient of proxy sphere contacts (with each other, the mug, the statics, the robot).
+    The spheres do not spin, so their sliding friction stands in for rolling resistance: with the
+    general 1.0 they stuck to a mug tipped past horizontal, as no liquid would."""
     proxy_iterations: int = 4
     """Constraint iterations per substep with proxy spheres. Two let the proxy pile rattle inside a
     mug held by the hand (the rattle shakes the grip: 10-13 mm of creep in a 3 s hold); four calm it."""

@@ -122,11 +122,11 @@ class World:
             self.pbf = PBFSolver(B, N, cfg.particle_spacing, cfg.fluid)
             cell, max_nb = self.pbf.h, cfg.fluid.max_neighbours
         else:
-            self.proxy = ProxySphereSolver(B, N, cfg.proxy_radius, cfg.static_friction, cfg.dynamic_friction)
+            self.proxy = ProxySphereSolver(B, N, cfg.proxy_radius, cfg.proxy_friction, cfg.proxy_friction)
             cell, max_nb = 2.0 * cfg.proxy_radius * 1.01, 32
         self.grid = NeighbourGrid(B, N, cell, max_nb)
-        self.mu_p_s = cfg.particle_friction if self.fluid_mode else cfg.static_friction
-        self.mu_p_k = cfg.particle_friction if self.fluid_mode else cfg.dynamic_friction
+        self.mu_p_s = cfg.particle_friction if self.fluid_mode else cfg.proxy_friction
+        self.mu_p_k = cfg.particle_friction if self.fluid_mode else cfg.proxy_friction
         self.time = 0.0
         self._init_state()
 

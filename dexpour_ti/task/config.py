@@ -139,8 +139,9 @@ class TaskConfig:
     """Palm mode: largest translation [m] and rotation [rad] per control step."""
     mug_nominal_xy: tuple[float, float] = (0.55, 0.0)
     """Mug standing on the floor in front of the robot [m]."""
-    bowl_nominal_xy: tuple[float, float] = (0.62, -0.36)
-    """Bowl stand's foot centre [m]: beside the mug on the fingers' side, clear of the approach."""
+    bowl_nominal_xy: tuple[float, float] = (0.82, 0.0)
+    """Bowl stand's foot centre [m]: in front of the mug, so the pour turns the mug over the palm (which
+    then carries it) by the wrist, away from the robot."""
     randomisation: Randomisation = field(default_factory=Randomisation)
     gates: Gates = field(default_factory=Gates)
     shape: RewardShape = field(default_factory=RewardShape)

@@ -49,8 +49,9 @@ class DexPourVecEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
-    def __init__(self, cfg: TaskConfig = TaskConfig()) -> None:
+    def __init__(self, cfg: TaskConfig = TaskConfig(), *, autoreset: bool = True) -> None:
         self.cfg = cfg
+        self.autoreset = autoreset
         self.num_envs = B = cfg.num_envs
         self.mug = MugGeometry()
         self.bowl = BowlGeometry()
@@ -131,6 +132,7 @@ class DexPourVecEnv(VectorEnv):
             for i in env_ids:
                 self._rngs[i] = np.random.default_rng(seeds[i])
         self.reset_envs(env_ids)
+        self._reward_state()
         obs = self._observe()
         return obs, {}
 
@@ -248,8 +250,10 @@ class DexPourVecEnv(VectorEnv):
             info["_final_obs"] = done.copy()
             info["final_info"] = final_info
             info["_final_info"] = done.copy()
-            self.reset_envs(ids)
-            obs[ids] = self._observe()[ids]
+            if self.autoreset:
+                self.reset_envs(ids)
+                self._reward_state()  # the restarted envs' state, for last_state()
+                obs[ids] = self._observe()[ids]
         return obs, reward.astype(np.float64), terminated, truncated, info
 
     # ------------------------------------------------------------------ reading the state
@@ -295,6 +299,14 @@ class DexPourVecEnv(VectorEnv):
         for k, sl in self.layout.items():
             obs[:, sl] = parts[k]
         return obs
+
+    def last_state(self) -> rewards.RewardState:
+        """The reward state after the last step or reset (restarted envs: their new episode's)."""
+        return self._last["state"]
+
+    def robot_q(self) -> np.ndarray:
+        """Joint positions [rad], (num_envs, 23)."""
+        return self.robot.state()[0]
 
     def close_extras(self, **kwargs) -> None:
         pass

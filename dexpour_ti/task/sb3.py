@@ -1,0 +1,71 @@
+"""A thin stable-baselines3 `VecEnv` over `DexPourVecEnv` (the last wrapper, as Isaac Lab's sb3.py).
+
+SB3 wants, for an env that ended this step, the next episode's first observation in `obs` and the
+ended episode's last one in `infos[i]["terminal_observation"]`, and `infos[i]["TimeLimit.truncated"]`
+True when only the time limit ended it, so that PPO bootstraps the value there instead of treating
+the state as terminal. The native env resets in the same step, so this is a re-labelling.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from dexpour_ti.task.env import DexPourVecEnv
+
+
+class SB3VecEnv(VecEnv):
+    def __init__(self, env: DexPourVecEnv) -> None:
+        if not env.autoreset:
+            raise ValueError("the SB3 adapter needs a DexPourVecEnv with autoreset=True")
+        self.env = env
+        super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+        self._actions: np.ndarray | None = None
+        self._seed: int | None = None
+
+    def reset(self) -> np.ndarray:
+        obs, _ = self.env.reset(seed=self._seed)
+        self._seed = None
+        return obs
+
+    def seed(self, seed: int | None = None):
+        self._seed = seed
+        return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        obs, rew, term, trunc, info = self.env.step(self._actions)
+        dones = term | trunc
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for i in np.flatnonzero(dones):
+            infos[i]["terminal_observation"] = info["final_obs"][i]
+            infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+            fi = info["final_info"]
+            infos[i]["episode"] = {"r": float(fi["episode_return"][i]), "l": int(fi["episode_length"][i])}
+            infos[i]["metrics"] = {k: np.asarray(v)[i].item() for k, v in fi.items()}
+        self.last_info = info
+        return obs, rew.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        self.env.close()
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self.env, attr_name)] * len(self._indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        setattr(self.env, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        return [getattr(self.env, method_name)(*method_args, **method_kwargs)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False] * len(self._indices(indices))
+
+    def _indices(self, indices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)

@@ -1,0 +1,53 @@
+"""One DexPour env as a plain `gymnasium.Env` (registered as "DexPour-v0"), for tools that want one."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+
+from dexpour_ti.task.config import TaskConfig
+
+
+class DexPourEnv(gym.Env):
+    """A `DexPourVecEnv` of one env without autoreset; the Taichi backend must be initialised first."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, cfg: TaskConfig | None = None, **overrides) -> None:
+        from dexpour_ti.task.env import DexPourVecEnv
+
+        cfg = replace(cfg or TaskConfig(), num_envs=1, **overrides)
+        self.vec = DexPourVecEnv(cfg, autoreset=False)
+        self.observation_space = self.vec.single_observation_space
+        self.action_space = self.vec.single_action_space
+        self._needs_reset = True
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, _ = self.vec.reset(seed=seed)
+        self._needs_reset = False
+        return obs[0], {}
+
+    def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step() (and after an episode ended)")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        obs, rew, term, trunc, info = self.vec.step(a[None])
+        done = bool(term[0] or trunc[0])
+        self._needs_reset = done
+        out = {"transfer_efficiency": float(info["transfer_efficiency"][0]),
+               "reward_terms": {k: float(v[0]) for k, v in info["reward_terms"].items()},
+               "gates": {k: bool(v[0]) for k, v in info["gates"].items()}}
+        if done:
+            out["episode"] = {k: np.asarray(v)[0].item() for k, v in info["final_info"].items()}
+        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), out
+
+
+def register() -> None:
+    """Register "DexPour-v0" with gymnasium (idempotent)."""
+    if "DexPour-v0" not in gym.registry:
+        gym.register("DexPour-v0", entry_point="dexpour_ti.task.single:DexPourEnv")

@@ -1,0 +1,139 @@
+"""The vectorised env: spaces and layout, bad input, subset resets, seeding, time limit and autoreset,
+the curriculum switch, the gymnasium and SB3 checkers, and the SB3 adapter's truncation labels."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from dexpour_ti.physics.config import Liquid
+from dexpour_ti.task.config import TaskConfig
+from dexpour_ti.task.env import DexPourVecEnv
+
+STEPS = 12  # time limit of the test env (0.2 s)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return DexPourVecEnv(TaskConfig(num_envs=2, liquid=Liquid.PROXY, episode_seconds=STEPS / 60.0, seed=7))
+
+
+def _snapshot(env, i):
+    q, qd = env.robot.state()
+    pos, quat = env.world.mug_pose()
+    return q[i].copy(), qd[i].copy(), pos[i].copy(), quat[i].copy(), env.world.particle_positions()[i].copy()
+
+
+def test_spaces_and_layout(env):
+    obs, info = env.reset(seed=1)
+    assert obs.shape == (2, 104) and obs.dtype == np.float32
+    assert env.single_action_space.shape == (23,)
+    covered = sorted((s.start, s.stop) for s in env.layout.values())
+    assert covered[0][0] == 0 and covered[-1][1] == 104
+    assert all(a[1] == b[0] for a, b in zip(covered, covered[1:]))  # no gap, no overlap
+    pos, quat = env.world.mug_pose()
+    np.testing.assert_allclose(obs[:, env.layout["mug_pos"]], pos, atol=1e-6)
+    np.testing.assert_allclose(obs[:, env.layout["q"]], env.robot_q(), atol=1e-6)
+    assert env.observation_space.contains(obs)
+
+
+def test_bad_actions_are_refused(env):
+    env.reset(seed=1)
+    with pytest.raises(ValueError, match=r"shape \(2, 23\)"):
+        env.step(np.zeros((2, 22)))
+    a = np.zeros((2, 23))
+    a[1, 4] = np.nan
+    with pytest.raises(ValueError, match=r"envs \[1\] contain NaN"):
+        env.step(a)
+
+
+def test_subset_reset_leaves_the_others_untouched(env):
+    rng = np.random.default_rng(0)
+    env.reset(seed=3)
+    start0 = _snapshot(env, 0)
+    for _ in range(5):
+        env.step(rng.uniform(-1, 1, (2, 23)))
+    before = _snapshot(env, 1)
+    env.reset(seed=3, options={"env_ids": [0]})
+    for a, b in zip(before, _snapshot(env, 1)):
+        np.testing.assert_array_equal(a, b)  # bitwise
+    for a, b in zip(start0, _snapshot(env, 0)):
+        np.testing.assert_allclose(a, b, atol=1e-6)  # env 0 is back at its seeded start
+
+
+def test_same_seed_same_episode(env):
+    rng = np.random.default_rng(1)
+    actions = rng.uniform(-1, 1, (6, 2, 23))
+    runs = []
+    for _ in range(2):
+        obs, _ = env.reset(seed=11)
+        traj = [obs]
+        for a in actions:
+            traj.append(env.step(a)[0])
+        runs.append(np.stack(traj))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    other, _ = env.reset(seed=12)
+    assert not np.array_equal(other, runs[0][0])  # another seed, another scene
+
+
+def test_time_limit_autoreset_and_final_info(env):
+    env.reset(seed=2)
+    for k in range(STEPS):
+        obs, rew, term, trunc, info = env.step(np.zeros((2, 23)))
+        if k < STEPS - 1:
+            assert not trunc.any() and "final_obs" not in info
+    assert trunc.all() and not term.any()
+    assert info["_final_obs"].all()
+    fi = info["final_info"]
+    for key in ("episode_return", "transfer_efficiency", "spilled_fraction", "align_success", "grasp_success",
+                "rmse_cup_acc", "episode_length", "gate_lambda", "sum_r_lift"):
+        assert key in fi, key
+    assert (fi["episode_length"] == STEPS).all()
+    assert fi["episode_return"] == pytest.approx(sum(fi[f"sum_{t}"] for t in env.tracker.terms))
+    assert (env.steps == 0).all()  # restarted in the same step
+    assert not np.array_equal(info["final_obs"], obs)
+    assert set(info["reward_terms"]) == set(info["reward_raw"]) and "r_grasp" in info["reward_terms"]
+
+
+def test_curriculum_stage(env):
+    env.set_stage(2)
+    assert env.stage == 2 and env.num_spheres == 32 and env.weights["p_cup_lin_vel"] > 0
+    env.set_stage(0)
+    env.reset(seed=0)
+    assert (env.world.num_active_particles() == 1).all()  # stage 1: one proxy sphere
+    with pytest.raises(ValueError, match="stage must be"):
+        env.set_stage(3)
+    env.set_stage(2)
+    env.reset(seed=0)
+    assert (env.world.num_active_particles() == 32).all()
+
+
+def test_sb3_adapter_labels_truncation(env):
+    from dexpour_ti.task.sb3 import SB3VecEnv
+
+    venv = SB3VecEnv(env)
+    venv.seed(4)
+    obs = venv.reset()
+    for _ in range(STEPS):
+        obs, rew, dones, infos = venv.step(np.zeros((2, 23), np.float32))
+    assert dones.all()
+    for i in range(2):
+        assert infos[i]["TimeLimit.truncated"] is True
+        assert infos[i]["terminal_observation"].shape == (104,)
+        assert not np.array_equal(infos[i]["terminal_observation"], obs[i])  # obs is the new episode's
+        assert infos[i]["episode"]["l"] == STEPS
+
+
+def test_single_env_passes_the_checkers():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    import dexpour_ti.task  # noqa: F401  (registers DexPour-v0)
+
+    e = gym.make("DexPour-v0", cfg=TaskConfig(num_spheres=1, curriculum=None, episode_seconds=0.2)).unwrapped
+    check_env(e, skip_render_check=True)
+    sb3_check_env(e, warn=True, skip_render_check=True)
+    with pytest.raises(ValueError, match="shape"):
+        e.reset(seed=0)
+        e.step(np.zeros(5))

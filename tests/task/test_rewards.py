@@ -1,0 +1,131 @@
+"""Reward terms and gates of Section III-A against hand-computed values on constructed states."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dexpour_ti.task import rewards
+from dexpour_ti.task.config import ABLATIONS, DEFAULT_WEIGHTS, MOTION_TERMS, STAGE_TERMS, TERM_NAMES, TaskConfig, ablation
+
+CFG = TaskConfig()
+H, R = 0.18, 0.042
+
+
+def state(**kw) -> rewards.RewardState:
+    """One env: mug upright at (0.55, 0, 0), palm 5 cm from its centre, open hand, bowl rim at (0.82, 0, 0.4)."""
+    base = dict(
+        palm=np.array([[0.50, 0.0, 0.09]]),
+        tips=np.array([[[0.55, -0.10, 0.14], [0.55, -0.10, 0.09], [0.55, -0.10, 0.04], [0.55, 0.10, 0.09]]]),
+        mug_pos=np.array([[0.55, 0.0, 0.0]]), mug_axis=np.array([[0.0, 0.0, 1.0]]),
+        mug_vel=np.array([[0.1, 0.0, 0.2]]), mug_omega=np.array([[0.0, 3.0, 0.0]]), mug_acc=np.array([[1.0, 2.0, 2.0]]),
+        target=np.array([[0.82, 0.0, 0.40]]), finger_touch=np.array([[False] * 4]), link_contacts=np.array([0]),
+        in_bowl_fraction=np.array([0.25]), mug_radius=R, mug_height=H)
+    base.update(kw)
+    return rewards.RewardState(**base)
+
+
+def test_approach_terms():
+    s = state()
+    assert rewards.p_hand_cup_dist(s, CFG)[0] == pytest.approx(-0.05)
+    hand_z = (0.09 + 0.14 + 0.09 + 0.04 + 0.09) / 5
+    assert rewards.p_height_dist(s, CFG)[0] == pytest.approx(-abs(hand_z - 0.09))
+    assert rewards.p_inter_finger(s, CFG)[0] == 0.0  # thumb 0.2 m from the fingers: open, free
+    closed = state(tips=np.array([[[0.5, 0.0, 0.10], [0.5, 0.0, 0.09], [0.5, 0.0, 0.08], [0.5, 0.02, 0.09]]]))
+    d = np.mean([math.hypot(0.02, 0.01), 0.02, math.hypot(0.02, 0.01)])
+    assert rewards.p_inter_finger(closed, CFG)[0] == pytest.approx(-(0.08 - d))
+
+
+def test_grasp_terms():
+    s = state(finger_touch=np.array([[True, True, True, False]]), link_contacts=np.array([5]))
+    assert rewards.r_hand_cup_dist(s, CFG)[0] == pytest.approx(math.exp(-10 * 0.05))
+    gap = 0.10 - R  # every fingertip 10 cm from the axis, within the mug's height
+    assert rewards.r_finger_cup_dist(s, CFG)[0] == pytest.approx(math.exp(-20 * gap))
+    assert rewards.r_contact(s, CFG)[0] == 5.0
+    assert rewards.r_grasp(s, CFG)[0] == 0.0
+    assert rewards.r_grasp(state(finger_touch=np.array([[True] * 4])), CFG)[0] == 1.0
+
+
+def test_transport_and_pour_terms():
+    s = state(mug_pos=np.array([[0.55, 0.0, 0.7]]))
+    assert rewards.r_lift(s, CFG)[0] == pytest.approx(0.5)  # capped
+    assert rewards.r_lift(state(mug_pos=np.array([[0.55, 0.0, 0.2]])), CFG)[0] == pytest.approx(0.2)
+    d = math.dist((0.55, 0.0, 0.18), (0.82, 0.0, 0.40))  # opening to the bowl rim centre
+    assert rewards.r_cup_dist(state(), CFG)[0] == pytest.approx(math.exp(-2 * d))
+    c = math.cos(math.radians(45))
+    tilted = state(mug_axis=np.array([[c, 0.0, c]]))
+    assert rewards.p_tilt(tilted, CFG)[0] == pytest.approx(-(1 - c))
+    assert rewards.r_tilt(tilted, CFG)[0] == pytest.approx(1.0)  # the peak
+    assert rewards.r_tilt(state(), CFG)[0] == pytest.approx(math.exp(-(45 / 20) ** 2))
+    side = state(mug_axis=np.array([[1.0, 0.0, 0.0]]), target=np.array([[1.0, 0.0, 0.0]]), mug_pos=np.array([[0.5, 0, 0]]))
+    assert rewards.r_align(side, CFG)[0] == pytest.approx(1.0)  # points at the target
+    away = state(mug_axis=np.array([[-1.0, 0.0, 0.0]]), target=np.array([[1.0, 0.0, 0.0]]), mug_pos=np.array([[0.5, 0, 0]]))
+    assert rewards.r_align(away, CFG)[0] == pytest.approx(0.0)
+    assert rewards.p_cup_lin_acc(s, CFG)[0] == pytest.approx(-9.0)
+    assert rewards.p_cup_lin_vel(s, CFG)[0] == pytest.approx(-0.05)
+    assert rewards.p_cup_ang_vel(s, CFG)[0] == pytest.approx(-9.0)
+    assert rewards.r_goal(s, CFG)[0] == 0.25
+
+
+def test_gates_fire_in_order():
+    far = state(palm=np.array([[0.3, 0.0, 0.09]]), finger_touch=np.array([[True] * 4]), mug_pos=np.array([[0.55, 0, 0.3]]))
+    g = rewards.gates(far, CFG)  # lifted and held, but the palm is 0.25 m away: nothing fires
+    assert not any(v[0] for v in g.values())
+    near = state()
+    g = rewards.gates(near, CFG)
+    assert g["lambda"][0] and not g["mu"][0]
+    # lifted high near the bowl but only 3 fingers: v and rho stay off (each needs the ones before)
+    up = state(palm=np.array([[0.76, 0.0, 0.29]]), mug_pos=np.array([[0.81, 0.0, 0.20]]),
+               finger_touch=np.array([[True, True, True, False]]))
+    g = rewards.gates(up, CFG)
+    assert g["lambda"][0] and not g["mu"][0] and not g["v"][0] and not g["rho"][0]
+    held = state(palm=np.array([[0.76, 0.0, 0.29]]), mug_pos=np.array([[0.81, 0.0, 0.20]]),
+                 finger_touch=np.array([[True] * 4]))
+    g = rewards.gates(held, CFG)
+    assert g["lambda"][0] and g["mu"][0] and g["v"][0] and g["rho"][0]
+
+
+def test_total_is_the_gated_weighted_sum():
+    s = state(finger_touch=np.array([[True] * 4]), link_contacts=np.array([6]), mug_pos=np.array([[0.55, 0, 0.01]]),
+              palm=np.array([[0.50, 0.0, 0.10]]))
+    rew = rewards.compute(s, CFG)
+    assert rew.gates["mu"][0] and not rew.gates["v"][0]
+    assert rew.total[0] == pytest.approx(sum(v[0] for v in rew.weighted.values()))
+    for t in STAGE_TERMS[1] + ("r_cup_dist", "p_tilt", "r_tilt", "r_align"):
+        assert rew.weighted[t][0] == 0.0  # lambda on (penalties off); v, rho off
+    for t in STAGE_TERMS[2] + ("r_lift",):
+        assert rew.weighted[t][0] == pytest.approx(DEFAULT_WEIGHTS[t] * rew.raw[t][0])
+
+
+def test_ablation_presets_zero_exactly_their_stages():
+    for name, stages in {"stages_123": (1, 2, 3), "stages_124": (1, 2, 4), "stages_134": (1, 3, 4),
+                         "stages_234": (2, 3, 4)}.items():
+        w, curriculum = ABLATIONS[name]
+        assert curriculum
+        for s, terms in STAGE_TERMS.items():
+            for t in terms:
+                assert (w[t] == DEFAULT_WEIGHTS[t]) if s in stages else (w[t] == 0.0), (name, t)
+    w, curriculum = ABLATIONS["goal_only"]
+    assert not curriculum and [t for t in TERM_NAMES if w[t] != 0] == ["r_goal"]
+    full = ablation("full")
+    assert full.curriculum is None and all(full.weights[t] > 0 for t in MOTION_TERMS)
+    assert ablation("full_curriculum").curriculum is not None
+    with pytest.raises(ValueError, match="unknown ablation"):
+        ablation("stages_12")
+
+
+@pytest.mark.parametrize("fill", [0.0, -0.1, 0.95, float("nan")])
+def test_impossible_fill_is_refused(fill):
+    with pytest.raises(ValueError, match="fill level"):
+        TaskConfig(fill=fill)
+
+
+def test_unknown_weight_and_mode_refused():
+    with pytest.raises(ValueError, match="unknown reward terms"):
+        TaskConfig(weights={"r_lfit": 1.0})
+    with pytest.raises(ValueError, match="action_mode"):
+        TaskConfig(action_mode="torque")
+    with pytest.raises(ValueError, match="num_spheres"):
+        TaskConfig(num_spheres=33)
