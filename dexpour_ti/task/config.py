@@ -127,8 +127,8 @@ class TaskConfig:
     """PBF particle spacing [m] (fluid mode)."""
     proxy_radius: float = 0.01
     """Proxy sphere radius [m]."""
-    episode_seconds: float = 12.0
-    """Time limit [s] (the paper does not give one; the scripted expert needs about 9 s)."""
+    episode_seconds: float = 14.0
+    """Time limit [s] (the paper does not give one; the scripted expert needs about 12 s)."""
     action_mode: str = "joint"
     """"joint": relative targets for the 23 joints (the paper); "palm": 6 palm pose deltas + 16 fingers."""
     arm_action_scale: float = 0.05
@@ -139,9 +139,10 @@ class TaskConfig:
     """Palm mode: largest translation [m] and rotation [rad] per control step."""
     mug_nominal_xy: tuple[float, float] = (0.55, 0.0)
     """Mug standing on the floor in front of the robot [m]."""
-    bowl_nominal_xy: tuple[float, float] = (0.82, 0.0)
-    """Bowl stand's foot centre [m]: in front of the mug, so the pour turns the mug over the palm (which
-    then carries it) by the wrist, away from the robot."""
+    bowl_nominal_xy: tuple[float, float] = (0.50, -0.35)
+    """Bowl stand's foot centre [m]: beside the mug on the fingertips' side, clear of the approach. The
+    pour turns the hand about its palm normal, so the fingers end up under the mug and carry it (a
+    pour towards +x, tried first, put the palm above the mug and the mug fell out of the hand)."""
     randomisation: Randomisation = field(default_factory=Randomisation)
     gates: Gates = field(default_factory=Gates)
     shape: RewardShape = field(default_factory=RewardShape)
@@ -149,8 +150,10 @@ class TaskConfig:
     curriculum: tuple[CurriculumStage, ...] | None = PAPER_CURRICULUM
     """None: no curriculum: `num_spheres` spheres and the motion penalties of `weights` throughout."""
     success_in_mug_fraction: float = 0.05
-    """The episode ends as a success when at most this fraction of the liquid is still in the mug and
-    more of it is in the bowl than spilled."""
+    """The episode ends as a success when at most this fraction of the liquid has been in the mug for
+    `settle_seconds` (what was in the air has landed) and more of it is in the bowl than spilled."""
+    settle_seconds: float = 1.0
+    """How long the mug must stay empty before the episode ends [s]."""
     workspace_radius: float = 1.2
     """The episode fails when the mug leaves this horizontal radius around the robot base [m]."""
     seed: int = 0

@@ -99,6 +99,8 @@ class DexPourVecEnv(VectorEnv):
         self.targets = np.tile(constants.HOME_QPOS, (B, 1))
         self.prev_action = np.zeros((B, self.action_dim))
         self.steps = np.zeros(B, np.int64)
+        self.empty_steps = np.zeros(B, np.int64)
+        self.settle_steps = max(int(round(cfg.settle_seconds / self.ctrl_dt)), 1)
         self.mug_vel_prev = np.zeros((B, 3))
         self.bowl_xy = np.tile(np.asarray(cfg.bowl_nominal_xy, float), (B, 1))
         self.particle_count = np.zeros(B, np.int64)
@@ -173,6 +175,7 @@ class DexPourVecEnv(VectorEnv):
         self.robot.reset(q_all, qd_all, targets=self.targets)
         self.prev_action[env_ids] = 0.0
         self.steps[env_ids] = 0
+        self.empty_steps[env_ids] = 0
         self.mug_vel_prev[env_ids] = 0.0
         self.tracker.reset(env_ids)
         for i in env_ids:
@@ -227,7 +230,9 @@ class DexPourVecEnv(VectorEnv):
         mug_xy = np.linalg.norm(st.mug_pos[:, :2], axis=1)
         fallen = (st.mug_pos[:, 2] < 0.05) & (st.mug_axis[:, 2] < np.cos(np.radians(60.0)))
         left = mug_xy > self.cfg.workspace_radius
-        success = (in_mug <= self.cfg.success_in_mug_fraction) & (in_bowl > spilled)
+        empty = in_mug <= self.cfg.success_in_mug_fraction
+        self.empty_steps = np.where(empty, self.empty_steps + 1, 0)
+        success = (self.empty_steps >= self.settle_steps) & (in_bowl > spilled)
         terminated = success | fallen | left | blown
         truncated = (self.steps >= self.max_steps) & ~terminated
         reward = np.where(blown, 0.0, rew.total)

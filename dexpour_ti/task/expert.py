@@ -6,8 +6,9 @@ It reads privileged state (mug and bowl positions), as a demonstrator may.
 
 Phases, in seconds from the episode start: grasp as `ScriptedGrasp` (approach, close, lift the palm
 by `lift` over [3.2, 4.7]) -> carry [5.0, 7.0]: the mug's lip on the bowl's side to above the bowl
--> pour [7.0, 9.5]: turn the palm about the lip (horizontal axis, perpendicular to the direction to
-the bowl) to `pour_angle` -> hold until the episode ends (the env ends it once the mug is empty).
+-> pour [7.0, 11.0]: turn the palm about the lip (horizontal axis, perpendicular to the direction to
+the bowl) to `pour_angle`, lowering it -> hold until the episode ends (the env ends it 1 s after the
+mug is empty).
 """
 
 from __future__ import annotations
@@ -26,13 +27,15 @@ class ExpertParams:
     lift: float = 0.52
     """Palm rise of the lift [m]: the mug's bottom ends above 0.5 m."""
     carry: tuple[float, float] = (5.0, 7.0)
-    pour: tuple[float, float] = (7.0, 10.0)
-    pour_angle_deg: float = 115.0
+    pour: tuple[float, float] = (7.0, 11.0)
+    pour_angle_deg: float = 130.0
     """Final tilt of the palm about the lip [deg]."""
-    lip_height: float = 0.62
-    """Height of the pivot lip above the floor while pouring [m]."""
-    lip_inset: float = 0.04
-    """Horizontal distance of the lip from the bowl's centre, towards the mug [m]."""
+    lip_height: tuple[float, float] = (0.66, 0.52)
+    """Height of the pivot lip above the floor [m]: carried at the first (the mug's bottom clears the
+    bowl's rim), lowered to the second while pouring (a shorter fall into the bowl)."""
+    lip_inset: float = 0.08
+    """Horizontal distance of the lip from the bowl's centre, towards the mug [m]; negative: past the
+    centre, so that liquid running down the mug's outside still falls into the bowl."""
 
 
 class _EnvExpert:
@@ -48,7 +51,7 @@ class _EnvExpert:
         self.dir = np.array([d[0], d[1], 0.0]) / max(np.linalg.norm(d), 1e-9)  # towards the bowl
         self.axis = np.cross([0.0, 0.0, 1.0], self.dir)  # tilting about it moves the top towards the bowl
         self.lip_target = self.bowl - p.lip_inset * self.dir
-        self.lip_target[2] = p.lip_height
+        self.lip_target[2] = p.lip_height[0]
         self.offset = None  # palm - lip, measured when the carry starts
         self.carry_from = None
         self._q = None
@@ -65,7 +68,9 @@ class _EnvExpert:
             self.rot0 = constants.SIDE_GRASP_PALM_ROTATION  # the grasp script's palm orientation
         s = smoothstep((t - p.carry[0]) / (p.carry[1] - p.carry[0]))
         lip = self.carry_from + (self.lip_target - self.carry_from) * s
-        a = np.radians(p.pour_angle_deg) * smoothstep((t - p.pour[0]) / (p.pour[1] - p.pour[0]))
+        sp = smoothstep((t - p.pour[0]) / (p.pour[1] - p.pour[0]))
+        lip = lip + np.array([0.0, 0.0, (p.lip_height[1] - p.lip_height[0]) * sp])
+        a = np.radians(p.pour_angle_deg) * sp
         R = pin.exp3(self.axis * a)
         return pin.SE3(R @ self.rot0, lip + R @ self.offset)
 
