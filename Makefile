@@ -24,14 +24,15 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 # The trainer (train/ppo.py) does not exist yet: until it does, the main job is the most complete
-# pipeline there is: the robot model's summary, the home pose drawn to runs/robot/, and the scripted
-# friction grasp of the filled mug in the coupled robot + particle world (runs/grasp/: pictures and
-# its lift / slip figures). It does not train anything.
+# pipeline there is: the robot model's summary, the home pose drawn to runs/robot/, the scripted
+# friction grasp of the filled mug (runs/grasp/), and the scripted expert's full pour evaluated on the
+# DexPour task with proxy spheres (runs/eval_expert_proxy.json). It does not train anything.
 train: $(STAMP)
-	@echo "NOTE: there is no trainer yet; running the robot model and the scripted grasp instead."
+	@echo "NOTE: there is no trainer yet; running the robot model, the scripted grasp and the scripted expert's pour."
 	$(PY) -m dexpour_ti.robot --info --backend $(BACKEND)
 	$(PY) viz/plot_robot.py --backend $(BACKEND) --out runs/robot/home_pose.png
 	$(PY) viz/grasp_demo.py --liquid proxy --backend $(BACKEND) --out runs/grasp
+	$(PY) train/eval.py --policy expert --liquid proxy --fill 0.7 --episodes 2 --num-envs 2 --backend $(BACKEND) --json runs/eval_expert_proxy.json
 
 bench: $(STAMP)
 	$(PY) bench/kinematics.py --backend $(BACKEND) --num-envs 4096 --json runs/bench_kinematics.json

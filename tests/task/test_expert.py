@@ -1,0 +1,50 @@
+"""The scripted expert proves the task is physically possible in our solver: with 32 proxy spheres at
+70 % fill it grasps the mug by friction, lifts it above 0.5 m, carries it and pours it into the bowl;
+every gate fires in order and every stage's reward terms contribute."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dexpour_ti.physics.config import Liquid
+from dexpour_ti.task.config import STAGE_TERMS, TaskConfig
+from dexpour_ti.task.env import DexPourVecEnv
+from dexpour_ti.task.expert import ScriptedExpert
+
+
+@pytest.fixture(scope="module")
+def episode():
+    env = DexPourVecEnv(TaskConfig(num_envs=1, liquid=Liquid.PROXY, fill=0.7, curriculum=None, seed=5),
+                        autoreset=False)
+    expert = ScriptedExpert(env)
+    env.reset(seed=5)
+    first = {}
+    for k in range(env.max_steps):
+        _, _, term, trunc, info = env.step(expert.act())
+        for g, v in info["gates"].items():
+            if v[0] and g not in first:
+                first[g] = k
+        if term[0] or trunc[0]:
+            return {k2: np.asarray(v)[0].item() for k2, v in info["final_info"].items()}, first
+    raise AssertionError("the episode did not end")
+
+
+def test_expert_pours_proxies_into_the_bowl(episode):
+    fi, first = episode
+    print({k: round(v, 3) for k, v in fi.items() if not k.startswith("sum_")})
+    assert fi["success"] and not fi["fallen"] and not fi["blown"]
+    assert fi["transfer_efficiency"] >= 0.9
+    assert fi["align_success"] and fi["grasp_success"]
+    assert fi["max_cup_height"] > 0.5  # the paper's "lift to at least 0.5 m"
+    assert first["lambda"] < first["mu"] < first["v"] < first["rho"]  # the stages in order
+
+
+def test_every_stage_contributes(episode):
+    fi, _ = episode
+    sums = {k[4:]: v for k, v in fi.items() if k.startswith("sum_")}
+    print({k: round(v, 2) for k, v in sums.items()})
+    for stage, terms in STAGE_TERMS.items():
+        assert any(abs(sums[t]) > 0 for t in terms), stage
+    assert sums["r_lift"] > 0 and sums["r_grasp"] > 0 and sums["r_align"] > 0
+    assert fi["episode_return"] == pytest.approx(sum(sums.values()), rel=1e-9)

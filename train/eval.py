@@ -1,0 +1,111 @@
+"""Evaluate a policy on the DexPour task and write the paper's metrics as JSON.
+
+    python train/eval.py --policy expert --liquid fluid --fill 0.7 --episodes 20 --num-envs 10 --json out.json
+    python train/eval.py --policy expert --fills 0.3,0.5,0.7 --episodes 20 --json volume_table.json
+
+`--policy expert` is the scripted expert (dexpour_ti/task/expert.py), `--policy random` uniform
+random actions. Each episode runs to its end (success, failure or the time limit); the JSON holds
+the means over episodes and the per-episode lists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc",
+           "episode_length")
+
+
+def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int, seed: int,
+             num_spheres: int = 32, progress: bool = True, episode_seconds: float | None = None) -> dict:
+    """Run `episodes` episodes (num_envs at a time, each env one episode per round) and gather metrics."""
+    from dexpour_ti.physics.config import Liquid
+    from dexpour_ti.task.config import TaskConfig
+    from dexpour_ti.task.env import DexPourVecEnv
+    from dexpour_ti.task.expert import ScriptedExpert
+
+    if policy not in ("expert", "random"):
+        raise ValueError(f"unknown policy {policy!r}: use expert or random (--checkpoint comes with the trainer)")
+    try:
+        liq = Liquid[liquid.upper()]
+    except KeyError:
+        raise ValueError(f"unknown liquid {liquid!r}: use proxy or fluid") from None
+    num_envs = max(1, min(num_envs, episodes))
+    cfg = TaskConfig(num_envs=num_envs, liquid=liq, fill=fill, num_spheres=num_spheres, curriculum=None, seed=seed,
+                     **({} if episode_seconds is None else {"episode_seconds": episode_seconds}))
+    env = DexPourVecEnv(cfg, autoreset=False)
+    expert = ScriptedExpert(env) if policy == "expert" else None
+    rng = np.random.default_rng(seed)
+    per_episode: dict[str, list] = {k: [] for k in METRICS}
+    per_episode["seed"] = []
+    t0 = time.time()
+    rounds = (episodes + num_envs - 1) // num_envs
+    for r in range(rounds):
+        seeds = [seed + r * num_envs + i for i in range(num_envs)]
+        env.reset(seed=seeds)
+        done = np.zeros(num_envs, bool)
+        final = {}
+        while not done.all():
+            a = expert.act() if expert is not None else rng.uniform(-1, 1, (num_envs, env.action_dim))
+            _, _, term, trunc, info = env.step(a)
+            ended = (term | trunc) & ~done
+            for i in np.flatnonzero(ended):
+                final[i] = {k: np.asarray(v)[i].item() for k, v in info["final_info"].items()}
+            done |= term | trunc
+        for i in range(num_envs):
+            if len(per_episode["seed"]) < episodes:
+                for k in METRICS:
+                    per_episode[k].append(final[i][k])
+                per_episode["seed"].append(seeds[i])
+        if progress:
+            te = np.mean(per_episode["transfer_efficiency"])
+            print(f"[eval] {policy} {liquid} fill {fill}: {len(per_episode['seed'])}/{episodes} episodes, "
+                  f"mean transfer {te:.3f}, {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
+    out = {"policy": policy, "liquid": liquid, "fill": fill, "episodes": episodes}
+    for k in METRICS:
+        v = np.asarray(per_episode[k], float)
+        key = "mean_episode_steps" if k == "episode_length" else k
+        out[key] = float(np.nanmean(v)) if np.isfinite(v).any() else None
+    out["per_episode"] = per_episode
+    out["wall_s"] = time.time() - t0
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--policy", default="expert", help="expert or random")
+    p.add_argument("--liquid", default="fluid", help="proxy or fluid (default: fluid)")
+    p.add_argument("--fill", type=float, default=0.7)
+    p.add_argument("--fills", default=None, help="comma-separated fills: the paper's volume table")
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--num-envs", type=int, default=10)
+    p.add_argument("--num-spheres", type=int, default=32)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--backend", default="taichi-cpu")
+    p.add_argument("--json", default=None, help="write the result here")
+    args = p.parse_args(argv)
+    from dexpour_ti.backend import init_backend
+
+    init_backend(args.backend, quiet=True)
+    fills = [float(f) for f in args.fills.split(",")] if args.fills else [args.fill]
+    results = [evaluate(args.policy, args.liquid, f, args.episodes, args.num_envs, args.seed, args.num_spheres)
+               for f in fills]
+    result = results[0] if len(results) == 1 else {"table": results}
+    text = json.dumps(result, indent=1)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(text)
+        print(f"wrote {args.json}", file=sys.stderr)
+    for r in results:
+        print(json.dumps({k: v for k, v in r.items() if k != "per_episode"}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
