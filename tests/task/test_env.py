@@ -137,3 +137,32 @@ def test_single_env_passes_the_checkers():
     with pytest.raises(ValueError, match="shape"):
         e.reset(seed=0)
         e.step(np.zeros(5))
+
+
+def test_blown_up_env_is_ended_and_reset(env):
+    env.reset(seed=6)
+    env.world.set_mug_pose([1], [50.0, 0.0, 0.0])  # outside the world: the solver flags the env
+    obs, rew, term, trunc, info = env.step(np.zeros((2, 23)))
+    assert info["blown_up"][1] and term[1] and rew[1] == 0.0
+    assert info["final_info"]["blown"][1]
+    assert not info["blown_up"][0] and not term[0]
+    assert np.isfinite(obs).all() and env.steps[1] == 0  # restarted
+    assert not env.world.blown_up_envs()[1]
+
+
+def test_palm_action_mode_moves_the_palm():
+    from dexpour_ti.robot import ik
+
+    e = DexPourVecEnv(TaskConfig(num_envs=1, num_spheres=1, curriculum=None, action_mode="palm", seed=1))
+    assert e.single_action_space.shape == (22,) and e.observation_space.shape == (1, 103)
+    e.reset(seed=1)
+    p0 = ik.frame_pose(e.robot_q()[0]).translation.copy()
+    a = np.zeros((1, 22))
+    a[0, 2] = 1.0  # up, 1 cm per step
+    for _ in range(20):
+        e.step(a)
+    for _ in range(20):
+        e.step(np.zeros((1, 22)))
+    p1 = ik.frame_pose(e.robot_q()[0]).translation
+    assert p1[2] - p0[2] == pytest.approx(0.20, abs=0.02)
+    assert np.linalg.norm((p1 - p0)[:2]) < 0.02
