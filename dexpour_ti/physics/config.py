@@ -136,9 +136,11 @@ class WorldConfig:
     proxy_radius: float = 0.01
     """Radius of a proxy sphere [m]."""
     proxy_friction: float = 0.1
-    """Coulomb coefficient of proxy sphere contacts (with each other, the mug, the statics, the robot).
-    The spheres do not spin, so their sliding friction stands in for rolling resistance: with the
-    general 1.0 they stuck to a mug tipped past horizontal, as no liquid would."""
+    """Coulomb coefficient of proxy sphere contacts with each other and with the mug. The spheres do
+    not spin, so their sliding friction stands in for rolling resistance: with the general 1.0 they
+    stuck to a mug tipped past horizontal, as no liquid would. Against the floor, the stand and the
+    bowl they keep static/dynamic_friction: spilled (or poured) liquid stays where it landed instead
+    of skating off at the speed a flailing arm flung it."""
     proxy_iterations: int = 4
     """Constraint iterations per substep with proxy spheres. Two let the proxy pile rattle inside a
     mug held by the hand (the rattle shakes the grip: 10-13 mm of creep in a 3 s hold); four calm it."""

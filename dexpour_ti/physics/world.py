@@ -125,8 +125,11 @@ class World:
             self.proxy = ProxySphereSolver(B, N, cfg.proxy_radius, cfg.proxy_friction, cfg.proxy_friction)
             cell, max_nb = 2.0 * cfg.proxy_radius * 1.01, 32
         self.grid = NeighbourGrid(B, N, cell, max_nb)
-        self.mu_p_s = cfg.particle_friction if self.fluid_mode else cfg.proxy_friction
+        self.mu_p_s = cfg.particle_friction if self.fluid_mode else cfg.proxy_friction  # vs the mug
         self.mu_p_k = cfg.particle_friction if self.fluid_mode else cfg.proxy_friction
+        # vs the floor, stand, bowl and box: a proxy that landed there stays, as spilled liquid would
+        self.mu_ps_s = cfg.particle_friction if self.fluid_mode else cfg.static_friction
+        self.mu_ps_k = cfg.particle_friction if self.fluid_mode else cfg.dynamic_friction
         self.time = 0.0
         self._init_state()
 
@@ -271,7 +274,7 @@ class World:
                     if d < r:
                         xi += (r - d) * n
                         dp = xi - self.x_prev[i_env, i_p]
-                        xi += positional_friction(dp, n, r - d, self.mu_p_s, self.mu_p_k)
+                        xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
                         self.x[i_env, i_p] = xi
                 if ti.static(self.has_box):
                     xi = self.x[i_env, i_p]
@@ -280,7 +283,7 @@ class World:
                         if d < r:
                             xi += (r - d) * n
                             dp = xi - self.x_prev[i_env, i_p]
-                            xi += positional_friction(dp, n, r - d, self.mu_p_s, self.mu_p_k)
+                            xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
                             self.x[i_env, i_p] = xi
 
     @ti.kernel

@@ -1,9 +1,6 @@
 """The full scene under uniformly random joint targets: no NaN, no env blown up, no sphere deeper
-than 2 mm in the floor. (The issue's figure is 64 envs x 2000 steps; CI runs 16 envs x 300 steps,
-`bench/physics.py --scene robot` runs the large case.)
-
-Measured but not yet asserted: how deep a robot sphere gets into the mug's wall (about 1 cm today,
-2 mm wanted; docs/physics.md, "Known weaknesses")."""
+than 2 mm in the floor or in the mug's wall. (The issue's figure is 64 envs x 2000 steps; CI runs
+16 envs x 300 steps, `bench/physics.py --scene robot` runs the large case.)"""
 
 from __future__ import annotations
 
@@ -73,3 +70,4 @@ def test_random_joint_targets_stay_healthy():
     print(f"random targets: deepest sphere in the floor {worst_floor * 1e3:.2f} mm, in the mug {worst_mug * 1e3:.2f} mm")
     assert np.all(np.isfinite(world.particle_positions()))
     assert worst_floor < 0.002
+    assert worst_mug < 0.002
