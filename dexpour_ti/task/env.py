@@ -10,7 +10,6 @@ targets by Pinocchio IK, plus the 16 finger deltas.
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -49,7 +48,8 @@ class DexPourVecEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
-    def __init__(self, cfg: TaskConfig = TaskConfig(), *, autoreset: bool = True) -> None:
+    def __init__(self, cfg: TaskConfig | None = None, *, autoreset: bool = True) -> None:
+        cfg = TaskConfig() if cfg is None else cfg
         self.cfg = cfg
         self.autoreset = autoreset
         self.num_envs = B = cfg.num_envs
@@ -196,7 +196,6 @@ class DexPourVecEnv(VectorEnv):
         if self.cfg.action_mode == "joint":
             self.targets = self.targets + a * self.joint_scale
         else:
-            q, _ = self.robot.state()
             dp_max, dr_max = self.cfg.palm_action_scale
             for i in range(self.num_envs):
                 if self._palm_targets[i] is None:
