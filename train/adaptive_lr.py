@@ -9,6 +9,7 @@ runs once per PPO iteration on SB3's `train/approx_kl` (the mean over the last e
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from stable_baselines3.common.callbacks import BaseCallback
@@ -17,7 +18,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 def adapt_lr(lr: float, kl: float, *, target: float = 0.016, factor: float = 1.5, min_lr: float = 1e-6,
              max_lr: float = 1e-2) -> float:
     """The next learning rate after an update with KL divergence `kl`."""
-    if not kl == kl:  # NaN: no information, keep the rate
+    if math.isnan(kl):  # no information: keep the rate
         return lr
     if kl > 2.0 * target:
         return max(lr / factor, min_lr)
