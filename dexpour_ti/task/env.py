@@ -27,7 +27,7 @@ from dexpour_ti.task import rewards
 from dexpour_ti.task.config import MOTION_TERMS, TERM_NAMES, TaskConfig
 from dexpour_ti.task.metrics import EpisodeTracker
 
-D = len(constants.JOINT_NAMES)
+D = constants.DOF
 NUM_HAND_DOF = D - constants.NUM_ARM_DOF
 
 
@@ -236,7 +236,7 @@ class DexPourVecEnv(VectorEnv):
         truncated = (self.steps >= self.max_steps) & ~terminated
         reward = np.where(blown, 0.0, rew.total)
         obs[blown] = 0.0
-        self.tracker.update(rew, st, in_bowl, spilled, self.ctrl_dt, blown)
+        self.tracker.update(rew, st, in_bowl, spilled, blown)
         info: dict[str, Any] = {
             "reward_terms": {k: v.copy() for k, v in rew.weighted.items()},
             "reward_raw": {k: v.copy() for k, v in rew.raw.items()},
@@ -262,43 +262,42 @@ class DexPourVecEnv(VectorEnv):
 
     # ------------------------------------------------------------------ reading the state
     def _reward_state(self) -> rewards.RewardState:
+        """Read everything the reward and the observation need from the device, once, into self._last."""
         links = self.robot.kin.link_positions()
+        q, qd = self.robot.state()
         pos, quat = self.world.mug_pose()
         vel, omega = self.world.mug_velocity()
-        rot = np.stack([scene.quat_to_matrix(q) for q in quat])
+        axis = scene.quat_to_matrix(quat)[:, :, 2]
         touch = self.robot.touch()
         lc = touch["link_contact"]
         finger_touch = np.stack([lc[:, self.finger_of_link == f].any(axis=1) for f in range(4)], axis=1)
         counts = self.world.liquid_counts()
-        total = np.maximum(self.particle_count, 1)
+        x = self.world.particle_positions()
+        n = self.world.num_active_particles()
+        active = np.arange(x.shape[1])[None, :] < n[:, None]
+        centroid = (x * active[..., None]).sum(axis=1) / np.maximum(n, 1)[:, None]
         acc = (vel - self.mug_vel_prev) / self.ctrl_dt
-        self.mug_vel_prev = vel.astype(np.float64).copy()
+        self.mug_vel_prev = vel.astype(np.float64)
         target = np.concatenate([self.bowl_xy, np.full((self.num_envs, 1), self.bowl.rim_height)], axis=1)
         st = rewards.RewardState(
             palm=links[:, self.palm_link].astype(np.float64), tips=links[:, self.tip_links].astype(np.float64),
-            mug_pos=pos.astype(np.float64), mug_axis=rot[:, :, 2], mug_vel=vel.astype(np.float64),
+            mug_pos=pos.astype(np.float64), mug_axis=axis, mug_vel=vel.astype(np.float64),
             mug_omega=omega.astype(np.float64), mug_acc=acc, target=target,
             finger_touch=finger_touch, link_contacts=lc[:, self.finger_of_link >= 0].sum(axis=1),
-            in_bowl_fraction=counts["in_bowl"] / total, mug_radius=self.mug.outer_radius,
+            in_bowl_fraction=counts["in_bowl"] / np.maximum(self.particle_count, 1), mug_radius=self.mug.outer_radius,
             mug_height=self.mug.height)
-        self._last = {"state": st, "quat": quat, "touch": touch, "counts": counts}
+        self._last = {"state": st, "q": q, "qd": qd, "quat": quat, "counts": counts, "centroid": centroid,
+                      "tip_contact": touch["fingertip_contact"]}
         return st
 
     def _observe(self) -> np.ndarray:
-        q, qd = self.robot.state()
-        links = self.robot.kin.link_positions()
-        pos, quat = self.world.mug_pose()
-        vel, omega = self.world.mug_velocity()
-        rot = np.stack([scene.quat_to_matrix(qq) for qq in quat])
-        x = self.world.particle_positions()
-        n = self.world.num_active_particles()
-        centroid = np.stack([x[i, : max(n[i], 1)].mean(axis=0) for i in range(self.num_envs)])
-        grasp_point = pos + 0.5 * self.mug.height * rot[:, :, 2]
-        touch = self.robot.touch()["fingertip_contact"].astype(np.float32)
-        target = np.concatenate([self.bowl_xy, np.full((self.num_envs, 1), self.bowl.rim_height)], axis=1)
-        parts = {"q": q, "qd": qd, "fingertips": links[:, self.tip_links].reshape(self.num_envs, 12),
-                 "mug_pos": pos, "mug_quat": quat, "mug_vel": vel, "mug_omega": omega, "target": target,
-                 "liquid_centroid": centroid - grasp_point, "fingertip_touch": touch, "prev_action": self.prev_action}
+        """The observation of the state last read by `_reward_state`."""
+        L = self._last
+        st = L["state"]
+        parts = {"q": L["q"], "qd": L["qd"], "fingertips": st.tips.reshape(self.num_envs, 12),
+                 "mug_pos": st.mug_pos, "mug_quat": L["quat"], "mug_vel": st.mug_vel, "mug_omega": st.mug_omega,
+                 "target": st.target, "liquid_centroid": L["centroid"] - st.grasp_point,
+                 "fingertip_touch": L["tip_contact"], "prev_action": self.prev_action}
         obs = np.zeros(self.observation_space.shape, np.float32)
         for k, sl in self.layout.items():
             obs[:, sl] = parts[k]
@@ -309,8 +308,8 @@ class DexPourVecEnv(VectorEnv):
         return self._last["state"]
 
     def robot_q(self) -> np.ndarray:
-        """Joint positions [rad], (num_envs, 23)."""
-        return self.robot.state()[0]
+        """Joint positions [rad], (num_envs, 23), as last read."""
+        return self._last["q"]
 
     def close_extras(self, **kwargs) -> None:
         pass

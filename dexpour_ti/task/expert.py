@@ -103,11 +103,12 @@ class ScriptedExpert:
         e = self.env if env is None else env
         st = e.last_state()
         out = np.zeros((e.num_envs, e.action_dim))
+        q_now = e.robot_q()
         for i in range(e.num_envs):
             if e.steps[i] == 0 or self._plans[i] is None:
                 self._plans[i] = self._plan(i, st.mug_pos[i].copy())
             t = (e.steps[i] + 1) * e.ctrl_dt
-            palm_now = ik.frame_pose(e.robot_q()[i])
+            palm_now = ik.frame_pose(q_now[i])
             q_star = self._plans[i].targets(t, e.targets[i], palm_now, st.mug_pos[i], st.mug_axis[i])
             out[i] = np.clip((q_star - e.targets[i]) / e.joint_scale, -1.0, 1.0)
         return out

@@ -38,7 +38,7 @@ class EpisodeTracker:
                   self.max_height):
             a[ids] = 0
 
-    def update(self, rew, st, in_bowl: np.ndarray, spilled: np.ndarray, dt: float, blown: np.ndarray) -> None:
+    def update(self, rew, st, in_bowl: np.ndarray, spilled: np.ndarray, blown: np.ndarray) -> None:
         ok = ~blown
         self.ret += np.where(ok, rew.total, 0.0)
         for t in self.terms:
