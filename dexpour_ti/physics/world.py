@@ -708,7 +708,10 @@ class World:
             self.kin_quat[i_env, 1] = q
             self.blown_up[i_env] = 0
             for i_s in range(self.num_robot_spheres):
-                self.rs_anchored[i_env, i_s] = 0  # the mug was moved: no contact persists
+                self.rs_anchored[i_env, i_s] = 0  # the mug was moved: no contact persists,
+                self.rs_mug_normal_imp[i_env, i_s] = 0.0  # nor its record (the touch observation),
+                self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)  # nor the impulse the robot feels next
+                self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
 
     @ti.kernel
     def _kernel_set_kinematic_target(self, ids: ti.types.ndarray(), pos: ti.types.ndarray(), quat: ti.types.ndarray()):

@@ -14,9 +14,14 @@ from dexpour_ti.task.expert import ScriptedExpert
 
 
 @pytest.fixture(scope="module")
-def episode():
-    env = DexPourVecEnv(TaskConfig(num_envs=1, liquid=Liquid.PROXY, fill=0.7, curriculum=None, seed=5),
-                        autoreset=False)
+def expert_env():
+    return DexPourVecEnv(TaskConfig(num_envs=1, liquid=Liquid.PROXY, fill=0.7, curriculum=None, seed=5),
+                         autoreset=False)
+
+
+@pytest.fixture(scope="module")
+def episode(expert_env):
+    env = expert_env
     expert = ScriptedExpert(env)
     env.reset(seed=5)
     first = {}
@@ -48,3 +53,19 @@ def test_every_stage_contributes(episode):
         assert any(abs(sums[t]) > 0 for t in terms), stage
     assert sums["r_lift"] > 0 and sums["r_grasp"] > 0 and sums["r_align"] > 0
     assert fi["episode_return"] == pytest.approx(sum(sums.values()), rel=1e-9)
+
+
+def test_reset_after_contact_replays_bitwise(episode, expert_env):
+    """After an episode full of contacts, a reset with the same seed replays the same episode: no contact
+    record (touch flags, substep impulses felt by the robot) survives the reset."""
+    env = expert_env
+    runs = []
+    for _ in range(2):
+        expert = ScriptedExpert(env)
+        obs, _ = env.reset(seed=9)
+        traj = [obs]
+        for _ in range(180):  # through the closing of the hand (2.0-2.7 s)
+            traj.append(env.step(expert.act())[0])
+        runs.append(np.stack(traj))
+    assert runs[0][:, :, env.layout["fingertip_touch"]].any()  # the fingers do touch in this stretch
+    np.testing.assert_array_equal(runs[0], runs[1])
