@@ -129,6 +129,15 @@ class TaskConfig:
     """Proxy sphere radius [m]."""
     episode_seconds: float = 14.0
     """Time limit [s] (the paper does not give one; the scripted expert needs about 12 s)."""
+    observe_time: bool = False
+    """Append the episode's elapsed fraction (step / max steps, in [0, 1]) to the observation. Not in the
+    paper; the scripted expert is a function of time, so its clone needs it (train/bc.py)."""
+    observe_targets: bool = False
+    """Append the 23 joint position targets [rad] (the drives' set points, which the relative actions
+    move). Not in the paper; with them the expert's action is a function of the observation."""
+    observe_prev_action: bool = True
+    """The paper's previous action. A clone that sees its own last action learns to repeat it (causal
+    confusion, de Haan et al. 2019): behaviour-cloning runs leave it out."""
     action_mode: str = "joint"
     """"joint": relative targets for the 23 joints (the paper); "palm": 6 palm pose deltas + 16 fingers."""
     arm_action_scale: float = 0.05

@@ -31,11 +31,15 @@ D = constants.DOF
 NUM_HAND_DOF = D - constants.NUM_ARM_DOF
 
 
-def obs_layout(action_dim: int) -> dict[str, slice]:
-    """Name -> slice of the observation vector (identical for proxies and fluid)."""
+def obs_layout(action_dim: int, observe_time: bool = False, observe_targets: bool = False,
+               observe_prev_action: bool = True) -> dict[str, slice]:
+    """Name -> slice of the observation vector (identical for proxies and fluid). The defaults are the
+    paper's observation; the optional parts come after it."""
     sizes = [("q", D), ("qd", D), ("fingertips", 12), ("mug_pos", 3), ("mug_quat", 4), ("mug_vel", 3),
-             ("mug_omega", 3), ("target", 3), ("liquid_centroid", 3), ("fingertip_touch", 4),
-             ("prev_action", action_dim)]
+             ("mug_omega", 3), ("target", 3), ("liquid_centroid", 3), ("fingertip_touch", 4)]
+    sizes += [("prev_action", action_dim)] if observe_prev_action else []
+    sizes += [("joint_targets", D)] if observe_targets else []
+    sizes += [("time", 1)] if observe_time else []
     out, i = {}, 0
     for name, n in sizes:
         out[name] = slice(i, i + n)
@@ -73,7 +77,7 @@ class DexPourVecEnv(VectorEnv):
         self.action_dim = D if cfg.action_mode == "joint" else 6 + NUM_HAND_DOF
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (self.action_dim,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (B, self.action_dim), np.float32)
-        self.layout = obs_layout(self.action_dim)
+        self.layout = obs_layout(self.action_dim, cfg.observe_time, cfg.observe_targets, cfg.observe_prev_action)
         n_obs = max(s.stop for s in self.layout.values())
         self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (B, n_obs), np.float32)
@@ -297,7 +301,8 @@ class DexPourVecEnv(VectorEnv):
         parts = {"q": L["q"], "qd": L["qd"], "fingertips": st.tips.reshape(self.num_envs, 12),
                  "mug_pos": st.mug_pos, "mug_quat": L["quat"], "mug_vel": st.mug_vel, "mug_omega": st.mug_omega,
                  "target": st.target, "liquid_centroid": L["centroid"] - st.grasp_point,
-                 "fingertip_touch": L["tip_contact"], "prev_action": self.prev_action}
+                 "fingertip_touch": L["tip_contact"], "prev_action": self.prev_action,
+                 "joint_targets": self.targets, "time": (self.steps / self.max_steps)[:, None]}
         obs = np.zeros(self.observation_space.shape, np.float32)
         for k, sl in self.layout.items():
             obs[:, sl] = parts[k]
