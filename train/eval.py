@@ -2,9 +2,11 @@
 
     python train/eval.py --policy expert --liquid fluid --fill 0.7 --episodes 20 --num-envs 10 --json out.json
     python train/eval.py --policy expert --fills 0.3,0.5,0.7 --episodes 20 --json volume_table.json
+    python train/eval.py --checkpoint runs/ppo/RUN/policy.pt --liquid fluid --fill 0.7 --episodes 20
 
 `--policy expert` is the scripted expert (dexpour_ti/task/expert.py), `--policy random` uniform
-random actions. Each episode runs to its end (success, failure or the time limit); the JSON holds
+random actions, `--checkpoint` a trained policy file (train/policy_io.py; a run folder means its
+policy.pt), run deterministically (the mean action). Each episode runs to its end (success, failure or the time limit); the JSON holds
 the means over episodes and the per-episode lists.
 """
 
@@ -18,28 +20,45 @@ from pathlib import Path
 
 import numpy as np
 
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # `python train/eval.py` from anywhere
+    sys.path.insert(0, str(ROOT))
+
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc",
            "episode_length")
 
 
 def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int, seed: int,
-             num_spheres: int = 32, progress: bool = True, episode_seconds: float | None = None) -> dict:
-    """Run `episodes` episodes (num_envs at a time, each env one episode per round) and gather metrics."""
+             num_spheres: int = 32, progress: bool = True, episode_seconds: float | None = None,
+             checkpoint: str | None = None) -> dict:
+    """Run `episodes` episodes (num_envs at a time, each env one episode per round) and gather metrics.
+    `policy` is expert or random, or ignored when `checkpoint` (a policy file) is given."""
     from dexpour_ti.physics.config import Liquid
     from dexpour_ti.task.config import TaskConfig
     from dexpour_ti.task.env import DexPourVecEnv
     from dexpour_ti.task.expert import ScriptedExpert
 
-    if policy not in ("expert", "random"):
-        raise ValueError(f"unknown policy {policy!r}: use expert or random (--checkpoint comes with the trainer)")
+    loaded = None
+    task: dict = {}
+    if checkpoint is not None:
+        from train.policy_io import load_policy
+
+        loaded = load_policy(checkpoint)
+        task = loaded.task_overrides()
+        episode_seconds = episode_seconds or task.pop("episode_seconds", None)
+        policy = f"checkpoint:{checkpoint}"
+    elif policy not in ("expert", "random"):
+        raise ValueError(f"unknown policy {policy!r}: use expert or random, or give --checkpoint PATH")
     try:
         liq = Liquid[liquid.upper()]
     except KeyError:
         raise ValueError(f"unknown liquid {liquid!r}: use proxy or fluid") from None
     num_envs = max(1, min(num_envs, episodes))
-    cfg = TaskConfig(num_envs=num_envs, liquid=liq, fill=fill, num_spheres=num_spheres, curriculum=None, seed=seed,
+    cfg = TaskConfig(num_envs=num_envs, liquid=liq, fill=fill, num_spheres=num_spheres, curriculum=None, seed=seed, **task,
                      **({} if episode_seconds is None else {"episode_seconds": episode_seconds}))
     env = DexPourVecEnv(cfg, autoreset=False)
+    if loaded is not None:
+        loaded.check_env(env)
     expert = ScriptedExpert(env) if policy == "expert" else None
     rng = np.random.default_rng(seed)
     per_episode: dict[str, list] = {k: [] for k in METRICS}
@@ -48,12 +67,17 @@ def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int
     rounds = (episodes + num_envs - 1) // num_envs
     for r in range(rounds):
         seeds = [seed + r * num_envs + i for i in range(num_envs)]
-        env.reset(seed=seeds)
+        obs, _ = env.reset(seed=seeds)
         done = np.zeros(num_envs, bool)
         final = {}
         while not done.all():
-            a = expert.act() if expert is not None else rng.uniform(-1, 1, (num_envs, env.action_dim))
-            _, _, term, trunc, info = env.step(a)
+            if loaded is not None:
+                a = loaded(obs)
+            elif expert is not None:
+                a = expert.act()
+            else:
+                a = rng.uniform(-1, 1, (num_envs, env.action_dim))
+            obs, _, term, trunc, info = env.step(a)
             ended = (term | trunc) & ~done
             for i in np.flatnonzero(ended):
                 final[i] = {k: np.asarray(v)[i].item() for k, v in info["final_info"].items()}
@@ -80,6 +104,7 @@ def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--policy", default="expert", help="expert or random")
+    p.add_argument("--checkpoint", default=None, help="a policy file (policy.pt) or a run folder; overrides --policy")
     p.add_argument("--liquid", default="fluid", help="proxy or fluid (default: fluid)")
     p.add_argument("--fill", type=float, default=0.7)
     p.add_argument("--fills", default=None, help="comma-separated fills: the paper's volume table")
@@ -94,8 +119,8 @@ def main(argv: list[str] | None = None) -> int:
 
     init_backend(args.backend, quiet=True)
     fills = [float(f) for f in args.fills.split(",")] if args.fills else [args.fill]
-    results = [evaluate(args.policy, args.liquid, f, args.episodes, args.num_envs, args.seed, args.num_spheres)
-               for f in fills]
+    results = [evaluate(args.policy, args.liquid, f, args.episodes, args.num_envs, args.seed, args.num_spheres,
+                        checkpoint=args.checkpoint) for f in fills]
     result = results[0] if len(results) == 1 else {"table": results}
     text = json.dumps(result, indent=1)
     if args.json:

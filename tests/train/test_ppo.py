@@ -1,0 +1,167 @@
+"""Smoke runs of the trainer (two iterations at two envs): the run folder, the curriculum switch, resume
+with the optimiser's and normalisation's state, refusal of damaged checkpoints and policy files, the
+behaviour-cloning warm start, and evaluation of the exported policy."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from train import bc, policy_io, ppo
+from train.presets import preset
+
+ARGS = ["--preset", "smoke", "--no-progress", "--no-plot", "--episode-seconds", "1.0"]
+
+
+def rows(run):
+    with open(run / "progress.csv") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def run1(tmp_path_factory):
+    """One iteration of the smoke preset (checkpoint every iteration)."""
+    run = tmp_path_factory.mktemp("ppo") / "run"
+    assert ppo.main(ARGS + ["--run-dir", str(run), "--iterations", "1"]) == 0
+    return run
+
+
+def test_run_folder(run1):
+    cfg = json.loads((run1 / "config.json").read_text())
+    assert cfg["preset"] == "smoke" and cfg["task"]["liquid"] == "proxy"
+    assert [s["until_iteration"] for s in cfg["curriculum"]] == list(preset("smoke").stage_until)
+    r = rows(run1)
+    assert len(r) == 1 and r[0]["iteration"] == "1" and int(r[0]["timesteps"]) == 2 * 16
+    assert set(ppo.csv_columns()) == set(r[0])
+    assert float(r[0]["kl"]) >= 0 and float(r[0]["lr"]) == pytest.approx(5e-4)
+    assert any((run1 / "tb").iterdir())
+    d = torch.load(run1 / "policy.pt", weights_only=True)  # loads without unpickling
+    assert d["format"] == policy_io.FORMAT
+    pol = policy_io.load_policy(run1)
+    a = pol(np.zeros((3, pol.obs_dim)))
+    assert a.shape == (3, 23) and np.all(np.abs(a) <= 1)
+
+
+def test_resume_continues_iterations_optimiser_and_normalisation(run1, tmp_path):
+    import shutil
+
+    from dexpour_ti.task.env import DexPourVecEnv
+
+    run = tmp_path / "run"
+    shutil.copytree(run1, run)
+    ck1 = ppo.latest_checkpoint(run)
+    env = DexPourVecEnv(ppo.build_task_config(ppo.parse_args(ARGS), preset("smoke")))
+    m1, v1, s1, st1 = ppo.load_checkpoint(ck1, env, preset("smoke"))
+    adam1 = next(iter(m1.policy.optimizer.state.values()))["step"].item()
+    assert st1["iteration"] == 1 and adam1 == 5 * 4  # 5 epochs x 4 minibatches
+    assert ppo.main(["--resume", str(run), "--iterations", "2", "--no-progress", "--no-plot"]) == 0
+    r = rows(run)
+    assert [x["iteration"] for x in r] == ["1", "2"] and int(r[1]["timesteps"]) == 64
+    assert r[1]["stage"] == "2"  # smoke curriculum: stage 2 from iteration 1
+    m2, v2, s2, st2 = ppo.load_checkpoint(ppo.latest_checkpoint(run), env, preset("smoke"))
+    adam2 = next(iter(m2.policy.optimizer.state.values()))["step"].item()
+    assert st2["iteration"] == 2 and adam2 == 2 * adam1  # the optimiser went on, it did not restart
+    assert v2.obs_rms.count > v1.obs_rms.count  # normalisation statistics carried over and updated
+    from train.adaptive_lr import adapt_lr
+
+    assert s1.lr == pytest.approx(adapt_lr(float(r[0]["lr"]), float(r[0]["kl"])))  # the schedule's state resumed
+    assert s2.lr == pytest.approx(adapt_lr(float(r[1]["lr"]), float(r[1]["kl"])))
+
+
+def test_damaged_checkpoint_and_policy_are_refused(run1, tmp_path):
+    import shutil
+
+    from dexpour_ti.task.env import DexPourVecEnv
+
+    run = tmp_path / "run"
+    shutil.copytree(run1, run)
+    ck = ppo.latest_checkpoint(run)
+    (ck / "model.zip").write_bytes(b"not a zip at all")
+    env = DexPourVecEnv(ppo.build_task_config(ppo.parse_args(ARGS), preset("smoke")))
+    with pytest.raises(ppo.CheckpointError, match="model.zip is damaged"):
+        ppo.load_checkpoint(ck, env, preset("smoke"))
+    (ck / "state.json").unlink()
+    with pytest.raises(ppo.CheckpointError, match="state.json is missing"):
+        ppo.load_checkpoint(ck, env, preset("smoke"))
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x00garbage")
+    with pytest.raises(policy_io.PolicyFileError, match="not a readable"):
+        policy_io.load_policy(bad)
+    with pytest.raises(policy_io.PolicyFileError, match="not a dexpour-ti policy"):
+        torch.save({"hello": torch.zeros(2)}, bad)
+        policy_io.load_policy(bad)
+    # a pickled object (could run code on load) is refused by weights_only
+    torch.save({"format": policy_io.FORMAT, "obj": object()}, bad)
+    with pytest.raises(policy_io.PolicyFileError, match="not a readable"):
+        policy_io.load_policy(bad)
+    # a policy for another observation size does not run on this env
+    pol = policy_io.load_policy(run1 / "policy.pt")
+    timed = DexPourVecEnv(ppo.build_task_config(ppo.parse_args(ARGS + ["--obs", "bc"]), preset("smoke")))
+    with pytest.raises(policy_io.PolicyFileError, match="observations of 104"):
+        pol.check_env(timed)
+
+
+def test_eval_of_the_exported_policy(run1):
+    from train.eval import evaluate
+
+    out = evaluate("expert", "proxy", 0.7, episodes=1, num_envs=1, seed=3, checkpoint=str(run1 / "policy.pt"),
+                   episode_seconds=0.5, progress=False)
+    assert out["policy"].startswith("checkpoint:") and out["mean_episode_steps"] == 30
+
+
+def test_normalised_returns_by_hand():
+    rew = np.array([1.0, 2.0, 3.0, 4.0])
+    done = np.array([False, True, False, True])
+    ret, var = bc.normalised_returns(rew, done, gamma=0.5, clip=100.0, eps=0.0)
+    run = np.array([1.0, 2.5, 3.0, 5.5])  # VecNormalize's running discounted return
+    assert var == pytest.approx(run.var())
+    r = rew / np.sqrt(run.var())
+    assert ret == pytest.approx([r[0] + 0.5 * r[1], r[1], r[2] + 0.5 * r[3], r[3]])
+
+
+def test_stage_for():
+    cur = preset("cpu").curriculum()
+    assert [ppo.stage_for(i, cur) for i in (0, 299, 300, 599, 600, 5000)] == [0, 0, 1, 1, 2, 2]
+    assert ppo.stage_for(7, None) == 0
+
+
+def test_behaviour_cloning_warm_start(tmp_path):
+    """Short noisy expert demos (2.5 s: approach and closing): the clone's actions get close to the
+    expert's, the normalisation comes from the demos and stays frozen, DAgger adds the clone's own
+    states, the critic is fitted, exploration is narrowed."""
+    from dexpour_ti.task.env import DexPourVecEnv
+    from dexpour_ti.task.expert import ScriptedExpert
+
+    args = ppo.parse_args(ARGS + ["--demos", "2", "--episode-seconds", "2.5"])
+    assert args.obs == "bc"  # by default with demos
+    p = preset("smoke")
+    env = DexPourVecEnv(ppo.build_task_config(args, p))
+    model, vec, _ = ppo.make_model(env, p, seed=0)
+    s = bc.BCSettings(demos=2, dagger_rounds=1, epochs=60, critic_epochs=5)
+    data = bc.record(env, ScriptedExpert(env), 2, noise=s.noise, seed=5)  # what warm_start will record first
+    assert len(data.obs) == 2 * 150 and data.done.sum() == 2
+    m, v = bc.demo_statistics(data.obs)
+    norm = np.clip((data.obs - m) / np.sqrt(v + 1e-8), -10, 10)
+
+    def mse():
+        with torch.no_grad():
+            x = torch.as_tensor(norm, dtype=torch.float32)
+            a = model.policy.action_net(model.policy.mlp_extractor.forward_actor(x))
+        return float(((a.numpy() - data.act) ** 2).mean())
+
+    before = mse()
+    summary = bc.warm_start(model, vec, env, s, seed=5, log=lambda m: None)
+    assert mse() < 0.25 * before
+    assert summary["rounds"][0]["steps"] > len(data.obs)  # DAgger's episodes were added
+    assert vec.obs_rms.mean == pytest.approx(m)
+    const = data.obs.std(0) < 1e-6
+    assert const.any() and np.all(vec.obs_rms.var[const] == 1.0)  # e.g. the bowl height: centred, not scaled
+    before_count = vec.obs_rms.count
+    vec.obs_rms.update(np.ones((4, data.obs.shape[1])))
+    assert vec.obs_rms.count == before_count  # frozen for PPO
+    assert np.isfinite(summary["critic_mse"])
+    assert torch.allclose(model.policy.log_std, torch.full_like(model.policy.log_std, s.log_std_after))

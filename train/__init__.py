@@ -1,0 +1,1 @@
+"""Training and evaluation of DexPour policies (stable-baselines3 PPO, behaviour cloning, ablations)."""

@@ -1,0 +1,386 @@
+"""Train a DexPour policy with stable-baselines3 PPO and the paper's settings (Table I).
+
+    python train/ppo.py --backend taichi-cpu                    # the `cpu` preset, pure PPO
+    python train/ppo.py --preset quick                          # about 10 minutes: what `make train` runs
+    python train/ppo.py --preset cpu --demos 48 --max-minutes 60   # behaviour cloning + DAgger, then PPO
+    python train/ppo.py --resume runs/ppo/cpu-full_curriculum-...  # continue a run where it stopped
+
+A run folder holds config.json (everything resolved), progress.csv (one row per iteration),
+tb/ (TensorBoard), checkpoints/iter_N/ (SB3 zip + normalisation + state, for --resume), policy.pt
+(actor + observation statistics, weights only: what eval and rendering load) and reward.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # `python train/ppo.py` from anywhere
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
+
+from train.presets import PRESETS, PPOSettings, TrainPreset, preset as get_preset  # noqa: E402
+
+EPISODE_KEYS = ("episode_return", "episode_length", "transfer_efficiency", "spilled_fraction", "align_success",
+                "grasp_success", "rmse_cup_acc", "max_cup_height", "success", "gate_lambda", "gate_mu", "gate_v",
+                "gate_rho")
+TRAIN_KEYS = {"kl": "train/approx_kl", "clip_fraction": "train/clip_fraction", "value_loss": "train/value_loss",
+              "policy_loss": "train/policy_gradient_loss", "entropy_loss": "train/entropy_loss", "std": "train/std",
+              "explained_variance": "train/explained_variance"}
+
+
+#: Observation sets (TaskConfig flags): the paper's, and the one behaviour cloning needs (docs/task.md).
+OBSERVATIONS = {
+    "paper": dict(observe_time=False, observe_targets=False, observe_prev_action=True),
+    "bc": dict(observe_time=True, observe_targets=True, observe_prev_action=False),
+}
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that is damaged, missing or made for a different env."""
+
+
+def csv_columns() -> list[str]:
+    from dexpour_ti.task.config import TERM_NAMES
+
+    return (["iteration", "timesteps", "stage", "wall_s", "iter_s", "fps", "episodes", "lr"] + list(TRAIN_KEYS)
+            + list(EPISODE_KEYS) + [f"sum_{t}" for t in TERM_NAMES])
+
+
+def task_config_dict(cfg) -> dict:
+    d = asdict(cfg)
+    d["liquid"] = cfg.liquid.name.lower()
+    return d
+
+
+def build_task_config(args, p: TrainPreset):
+    from dexpour_ti.physics.config import Liquid
+    from dexpour_ti.task.config import TaskConfig, ablation
+
+    liquid = {"proxy": Liquid.PROXY, "fluid": Liquid.FLUID}.get(args.liquid)
+    if liquid is None:
+        raise ValueError(f"unknown liquid {args.liquid!r}: use proxy or fluid")
+    base = TaskConfig(num_envs=args.num_envs or p.num_envs, liquid=liquid, fill=args.fill, seed=args.seed,
+                      **OBSERVATIONS[args.obs], curriculum=p.curriculum(),
+                      episode_seconds=args.episode_seconds)
+    return ablation(args.ablation, base)
+
+
+def make_model(env, p: TrainPreset, seed: int):
+    """SB3 PPO on the task's adapter with Table I's settings, and its VecNormalize."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+    from torch import nn
+
+    from dexpour_ti.task.sb3 import SB3VecEnv
+    from train.adaptive_lr import AdaptiveLR
+
+    s: PPOSettings = p.ppo
+    vec = VecNormalize(SB3VecEnv(env), norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=s.gamma)
+    sched = AdaptiveLR(lr=s.learning_rate, target=s.kl_target)
+    n = env.num_envs * s.n_steps
+    model = PPO("MlpPolicy", vec, learning_rate=sched, n_steps=s.n_steps, batch_size=max(n // s.n_minibatches, 1),
+                n_epochs=s.n_epochs, gamma=s.gamma, gae_lambda=s.gae_lambda, clip_range=s.clip_range,
+                clip_range_vf=s.clip_range_vf, ent_coef=s.ent_coef, vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
+                policy_kwargs=dict(net_arch=dict(pi=list(s.net_arch), vf=list(s.net_arch)), activation_fn=nn.ELU,
+                                   log_std_init=s.log_std_init),
+                seed=seed, device="cpu", verbose=0)
+    return model, vec, sched
+
+
+class EpisodeCollector(BaseCallback):
+    """Gathers the metrics of the episodes that end during a rollout (SB3 callback)."""
+
+    def __init__(self) -> None:
+        super().__init__(0)
+        self.episodes: list[dict] = []
+
+    def _on_step(self) -> bool:
+        for info in self.locals["infos"]:
+            if "metrics" in info:
+                self.episodes.append(info["metrics"])
+        return True
+
+    def take(self) -> list[dict]:
+        out, self.episodes = self.episodes, []
+        return out
+
+
+def episode_means(episodes: list[dict], keys: list[str]) -> dict[str, float]:
+    out = {}
+    for k in keys:
+        v = np.array([float(e[k]) for e in episodes if k in e], float)
+        v = v[np.isfinite(v)]
+        out[k] = float(v.mean()) if len(v) else None
+    return out
+
+
+def stage_for(iteration: int, curriculum) -> int:
+    """The curriculum stage (0-based) that iteration `iteration` (0-based) belongs to."""
+    if curriculum is None:
+        return 0
+    for i, s in enumerate(curriculum):
+        if iteration < s.until_iteration:
+            return i
+    return len(curriculum) - 1
+
+
+def export(run: Path, model, vec, cfg, name: str = "policy.pt", meta: dict | None = None) -> Path:
+    from train.policy_io import SPACE_KEYS, export_policy
+
+    task = {"episode_seconds": cfg.episode_seconds, **{k: getattr(cfg, k) for k in SPACE_KEYS},
+            "trained_liquid": cfg.liquid.name.lower(), "fill": cfg.fill}
+    return export_policy(run / name, model.policy, vec.obs_rms.mean, vec.obs_rms.var, clip_obs=vec.clip_obs,
+                         epsilon=vec.epsilon, task=task, meta=meta)
+
+
+def save_checkpoint(run: Path, model, vec, sched, cfg, iteration: int, wall: float, stage: int) -> Path:
+    ck = run / "checkpoints" / f"iter_{iteration:06d}"
+    tmp = ck.with_name(ck.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    model.save(tmp / "model.zip")
+    vec.save(str(tmp / "vecnormalize.pkl"))
+    (tmp / "state.json").write_text(json.dumps({"iteration": iteration, "timesteps": int(model.num_timesteps),
+                                                "lr": sched.lr, "wall_s": wall, "stage": stage}))
+    shutil.rmtree(ck, ignore_errors=True)
+    tmp.rename(ck)
+    export(run, model, vec, cfg, meta={"iteration": iteration, "timesteps": int(model.num_timesteps)})
+    return ck
+
+
+def latest_checkpoint(run: Path) -> Path:
+    cks = sorted(p for p in (run / "checkpoints").glob("iter_*") if p.is_dir() and not p.name.endswith(".tmp"))
+    if not cks:
+        raise CheckpointError(f"{run} has no checkpoint to resume from (checkpoints/iter_*)")
+    return cks[-1]
+
+
+def load_checkpoint(ck: Path, env, p: TrainPreset):
+    """The model, VecNormalize, schedule and state of checkpoint folder `ck`, checked against `env`."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from dexpour_ti.task.sb3 import SB3VecEnv
+    from train.adaptive_lr import AdaptiveLR
+
+    for f in ("model.zip", "vecnormalize.pkl", "state.json"):
+        if not (ck / f).is_file():
+            raise CheckpointError(f"checkpoint {ck} is incomplete: {f} is missing")
+    try:
+        state = json.loads((ck / "state.json").read_text())
+        iteration, lr = int(state["iteration"]), float(state["lr"])
+    except Exception as e:  # noqa: BLE001
+        raise CheckpointError(f"checkpoint {ck}: state.json is damaged ({type(e).__name__}: {e})") from None
+    venv = SB3VecEnv(env)
+    try:
+        vec = VecNormalize.load(str(ck / "vecnormalize.pkl"), venv)
+    except Exception as e:  # noqa: BLE001
+        raise CheckpointError(f"checkpoint {ck}: vecnormalize.pkl is damaged or made for another env "
+                              f"({type(e).__name__}: {str(e)[:200]})") from None
+    sched = AdaptiveLR(lr=lr, target=p.ppo.kl_target)
+    try:
+        model = PPO.load(ck / "model.zip", env=vec, device="cpu", custom_objects={"learning_rate": sched,
+                                                                                 "lr_schedule": sched})
+    except Exception as e:  # noqa: BLE001
+        raise CheckpointError(f"checkpoint {ck}: model.zip is damaged or does not fit this env "
+                              f"({type(e).__name__}: {str(e)[:300]})") from None
+    expected = iteration * p.ppo.n_steps * env.num_envs
+    if model.num_timesteps != expected:
+        raise CheckpointError(f"checkpoint {ck}: {model.num_timesteps} timesteps, but iteration {iteration} at "
+                              f"{env.num_envs} envs means {expected}")
+    return model, vec, sched, state
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
+    p.add_argument("--backend", default="taichi-cpu", help="taichi-cpu or taichi-cuda")
+    p.add_argument("--preset", default="cpu", help=f"one of {sorted(PRESETS)} (default cpu)")
+    p.add_argument("--num-envs", type=int, default=None, help="override the preset's env count (paper: 2048)")
+    p.add_argument("--iterations", type=int, default=None, help="override the preset's PPO iterations")
+    p.add_argument("--liquid", default="proxy", help="train on proxy spheres (default) or fluid")
+    p.add_argument("--fill", type=float, default=0.7)
+    p.add_argument("--episode-seconds", type=float, default=14.0, help="episode time limit [s]")
+    p.add_argument("--ablation", default="full_curriculum", help="reward preset (see dexpour_ti.task.config.ABLATIONS)")
+    p.add_argument("--demos", type=int, default=0, help="expert episodes for a behaviour-cloning warm start (0: pure PPO)")
+    p.add_argument("--dagger-rounds", type=int, default=2)
+    p.add_argument("--demo-noise", type=float, default=0.3, help="noise on the expert's executed actions (DART)")
+    p.add_argument("--obs", default=None, choices=sorted(OBSERVATIONS),
+                   help="paper: the paper's 104 values; bc: without the previous action, with the joint "
+                        "targets and the episode's elapsed time (default: bc with --demos, else paper)")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop (and save) after this much wall time")
+    p.add_argument("--checkpoint-every", type=int, default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--run-dir", default=None, help="default runs/ppo/<preset>-<ablation>-<time>")
+    p.add_argument("--resume", default=None, help="a run folder: continue it from its latest checkpoint")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-plot", action="store_true", help="skip reward.png at the end")
+    a = p.parse_args(argv)
+    if a.obs is None:
+        a.obs = "bc" if a.demos > 0 else "paper"
+    return a
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    if args.resume:  # everything but the budget comes from the run's own config
+        run = Path(args.resume)
+        if not (run / "config.json").is_file():
+            raise CheckpointError(f"{run} is not a run folder (no config.json)")
+        saved = json.loads((run / "config.json").read_text())["args"]
+        for k in ("max_minutes", "no_progress", "no_plot", "iterations", "backend"):
+            if getattr(args, k) not in (None, False):
+                saved[k] = getattr(args, k)
+        args = argparse.Namespace(**{**saved, "resume": str(run), "run_dir": str(run), "demos": 0})
+    return train(args)
+
+
+def train(args: argparse.Namespace) -> int:
+    import torch
+    from tqdm import tqdm
+
+    from dexpour_ti.backend import init_backend
+    from dexpour_ti.task.env import DexPourVecEnv
+
+    t_start = time.time()
+    p = get_preset(args.preset)
+    if args.iterations:
+        p = replace(p, iterations=args.iterations)
+    if args.checkpoint_every:
+        p = replace(p, checkpoint_every=args.checkpoint_every)
+    if args.demos < 0:
+        raise ValueError("--demos must be >= 0")
+    cfg = build_task_config(args, p)
+    init_backend(args.backend, quiet=True)
+    torch.set_num_threads(max(torch.get_num_threads(), 1))
+    env = DexPourVecEnv(cfg)
+    steps_per_iter = p.ppo.n_steps * env.num_envs
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    run = Path(args.run_dir or args.resume or ROOT / "runs" / "ppo" / f"{p.name}-{args.ablation}-{stamp}")
+    run.mkdir(parents=True, exist_ok=True)
+    say = (lambda m: tqdm.write(m, file=sys.stderr)) if not args.no_progress else (lambda m: print(m, file=sys.stderr))
+    columns = csv_columns()
+    if args.resume:
+        ck = latest_checkpoint(run)
+        model, vec, sched, state = load_checkpoint(ck, env, p)
+        iteration, wall0 = state["iteration"], float(state["wall_s"])
+        rows = []
+        if (run / "progress.csv").is_file():
+            with open(run / "progress.csv") as f:
+                rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= iteration]
+        say(f"[ppo] resuming {run} at iteration {iteration} ({model.num_timesteps} timesteps) from {ck.name}")
+    else:
+        model, vec, sched = make_model(env, p, args.seed)
+        iteration, wall0, rows = 0, 0.0, []
+        config = {"preset": p.name, "args": vars(args), "train_preset": p.to_dict(), "task": task_config_dict(cfg),
+                  "curriculum": [asdict(s) for s in cfg.curriculum] if cfg.curriculum else None,
+                  "num_envs": env.num_envs, "obs_dim": env.single_observation_space.shape[0],
+                  "action_dim": env.action_dim, "steps_per_iteration": steps_per_iter,
+                  "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+        (run / "config.json").write_text(json.dumps(config, indent=1, default=str))
+    with open(run / "progress.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns)
+        w.writeheader()
+        w.writerows(rows)
+    from stable_baselines3.common.logger import configure
+
+    model.set_logger(configure(str(run / "tb"), ["tensorboard"]))
+    say(f"[ppo] run folder {run}; {env.num_envs} envs x {p.ppo.n_steps} steps per iteration, {p.iterations} "
+        f"iterations, liquid {args.liquid}, ablation {args.ablation}, obs {env.single_observation_space.shape[0]}")
+    budget = None if args.max_minutes is None else args.max_minutes * 60.0
+    if args.demos and not args.resume:
+        from train.bc import BCSettings, warm_start
+
+        s = BCSettings(demos=args.demos, dagger_rounds=args.dagger_rounds, noise=args.demo_noise)
+        summary = warm_start(model, vec, env, s, seed=args.seed, log=say)
+        summary["wall_s"] = time.time() - t_start
+        (run / "bc.json").write_text(json.dumps(summary, indent=1))
+        export(run, model, vec, cfg, name="policy_bc.pt", meta={"bc": summary})
+        say(f"[bc] warm start done in {summary['wall_s']:.0f} s; the clone is in {run / 'policy_bc.pt'}")
+        model._last_obs = None  # PPO starts from fresh episodes
+    collector = EpisodeCollector()
+    stage = stage_for(iteration, cfg.curriculum)
+    if cfg.curriculum is not None:
+        env.set_stage(stage)
+    bar = tqdm(total=p.iterations, initial=iteration, desc=f"PPO {p.name}", unit="it", file=sys.stderr,
+               disable=args.no_progress, dynamic_ncols=True)
+
+    def wall() -> float:  # training wall time, across resumes
+        return wall0 + time.time() - t_start
+
+    last_ck = iteration
+    while iteration < p.iterations:
+        if budget is not None and time.time() - t_start >= budget:
+            say(f"[ppo] wall-time budget of {args.max_minutes} min reached at iteration {iteration}")
+            break
+        new_stage = stage_for(iteration, cfg.curriculum)
+        if cfg.curriculum is not None and new_stage != stage:
+            st = cfg.curriculum[new_stage]
+            say(f"[ppo] iteration {iteration}: curriculum stage {stage + 1} -> {new_stage + 1} ({st.num_spheres} "
+                f"spheres, p_cup_lin_acc {st.p_cup_lin_acc}, p_cup_lin_vel {st.p_cup_lin_vel}, "
+                f"p_cup_ang_vel {st.p_cup_ang_vel})")
+            stage = new_stage
+            env.set_stage(stage)
+        t0 = time.time()
+        model.learn(steps_per_iter, reset_num_timesteps=False, callback=collector, progress_bar=False)
+        iteration += 1
+        dt = time.time() - t0
+        logs = model.logger.name_to_value
+        kl = logs.get("train/approx_kl")
+        row = {"iteration": iteration, "timesteps": model.num_timesteps, "stage": stage + 1,
+               "wall_s": round(wall(), 2), "iter_s": round(dt, 3),
+               "fps": round(steps_per_iter / dt, 1), "lr": sched.lr}
+        for k, key in TRAIN_KEYS.items():
+            row[k] = logs.get(key)
+        if kl is not None:
+            sched.update(float(kl))
+        eps = collector.take()
+        row["episodes"] = len(eps)
+        row.update(episode_means(eps, [c for c in columns if c in EPISODE_KEYS or c.startswith("sum_")]))
+        for k, v in row.items():
+            if v is not None and k not in ("iteration", "timesteps"):
+                model.logger.record(f"dexpour/{k}", v)
+        model.logger.dump(model.num_timesteps)
+        with open(run / "progress.csv", "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=columns).writerow(row)
+        bar.update(1)
+        post = {"stage": stage + 1, "sps": f"{row['fps']:.0f}", "lr": f"{sched.lr:.1e}"}
+        if row["episode_return"] is not None:
+            post.update(ret=f"{row['episode_return']:.0f}", transfer=f"{row['transfer_efficiency']:.2f}")
+        bar.set_postfix(post)
+        if iteration % p.checkpoint_every == 0:
+            save_checkpoint(run, model, vec, sched, cfg, iteration, wall(), stage)
+            last_ck = iteration
+    bar.close()
+    if last_ck != iteration or not (run / "checkpoints").exists():
+        save_checkpoint(run, model, vec, sched, cfg, iteration, wall(), stage)
+    say(f"[ppo] {iteration} iterations, {model.num_timesteps} timesteps, {time.time() - t_start:.0f} s; "
+        f"policy {run / 'policy.pt'}, log {run / 'progress.csv'}")
+    if not args.no_plot:
+        try:
+            from viz import plot_training
+
+            plot_training.main([str(run), "--out", str(run / "reward.png")])
+            say(f"[ppo] reward plot {run / 'reward.png'}")
+        except ImportError as e:
+            say(f"[ppo] no reward plot ({e})")
+    env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        raise SystemExit(main())
+    except (CheckpointError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2)
