@@ -1,0 +1,661 @@
+"""Offscreen Taichi GGUI rendering of the DexPour scene: PNG frames, an MP4 (and a GIF) of an episode.
+
+    python viz/render.py --policy expert --liquid fluid --fill 0.7 --out runs/frames
+    python viz/render.py --policy expert --side-by-side --fill 0.7 --out runs/frames_both   # proxy | fluid
+    python viz/render.py --checkpoint runs/ppo/RUN/policy.pt --liquid fluid --camera top --out runs/frames_ppo
+
+The robot is drawn with its visual link meshes from the URDF (decimated once, posed every frame by the
+link poses of the batched FK), the mug and the bowl as meshes of revolution built from their geometry
+configs, the floor as a checkerboard, the liquid as spheres: blue PBF particles or gold proxy spheres.
+Works without a GPU through Vulkan's software driver (lavapipe) on the taichi CPU backend and
+unchanged on CUDA machines. `SceneRenderer` only reads simulation state (`FrameState`), it never
+writes to the world; `render_episode` is the API for evaluation scripts (train/eval.py --video).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+if TYPE_CHECKING:
+    from dexpour_ti.physics.config import BowlGeometry, MugGeometry
+    from dexpour_ti.task.env import DexPourVecEnv
+
+#: Colours (linear RGB in [0, 1]); the liquid colours are far from every other colour in the scene so
+#: that tests (and people) can tell liquid pixels apart.
+BACKGROUND = (0.94, 0.95, 0.97)
+FLOOR_COLOURS = ((0.80, 0.79, 0.76), (0.71, 0.70, 0.67))
+ARM_COLOUR = (0.93, 0.93, 0.93)
+ARM_DARK_COLOUR = (0.25, 0.25, 0.27)
+HAND_COLOUR = (0.16, 0.16, 0.18)
+TIP_COLOUR = (0.95, 0.95, 0.93)
+MUG_COLOUR = (0.80, 0.36, 0.22)
+BOWL_COLOUR = (0.56, 0.78, 0.62)
+STAND_COLOUR = (0.45, 0.45, 0.47)
+FLUID_COLOUR = (0.10, 0.38, 0.95)
+PROXY_COLOUR = (0.98, 0.74, 0.08)
+CAMERAS = ("side", "top", "grasp")
+LIQUID_LABELS = {"proxy": "proxy spheres", "fluid": "PBF fluid"}
+FLUID_DRAW_SCALE = 1.4
+"""Fluid particles are drawn this much larger than their contact radius (spacing / 2), so that the
+lattice reads as one body of liquid instead of separate beads."""
+
+
+# ====================================================================== what is drawn
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class FrameState:
+    """Everything one frame shows of one env, read from the simulation (numpy copies, SI units)."""
+
+    link_pos: np.ndarray | None
+    """World link origins [m], (num_links, 3); None draws no robot."""
+    link_rot: np.ndarray | None
+    """World link orientations, (num_links, 3, 3)."""
+    mug_pos: np.ndarray
+    """Mug frame origin (outer bottom centre) [m], (3,)."""
+    mug_quat: np.ndarray
+    """Mug orientation (w, x, y, z), (4,)."""
+    bowl_xy: np.ndarray | None
+    """Centre of the bowl stand's foot [m], (2,); None: no bowl in the scene."""
+    particles: np.ndarray
+    """Active liquid particle centres [m], (n, 3)."""
+    fluid: bool
+    """True for PBF fluid particles, False for proxy spheres."""
+    particle_radius: float
+    """Contact radius of a particle [m]."""
+
+
+def frame_state(env: DexPourVecEnv, env_index: int = 0, *, robot: bool = True) -> FrameState:
+    """Read env `env_index` of a DexPourVecEnv (its world and the robot's FK) into a FrameState."""
+    world, kin = env.world, env.robot.kin
+    if not 0 <= env_index < env.num_envs:
+        raise ValueError(f"env_index must be in [0, {env.num_envs}), got {env_index}")
+    pos, quat = world.mug_pose()
+    n = int(world.num_active_particles()[env_index])
+    return FrameState(
+        link_pos=kin.link_positions()[env_index] if robot else None,
+        link_rot=kin.link_rotations()[env_index] if robot else None,
+        mug_pos=pos[env_index], mug_quat=quat[env_index],
+        bowl_xy=world.bowl_pos.to_numpy()[env_index, :2] if world.has_bowl else None,
+        particles=world.particle_positions()[env_index, :n],
+        fluid=bool(world.fluid_mode), particle_radius=float(world.cfg.particle_radius))
+
+
+# ====================================================================== meshes
+@dataclasses.dataclass(frozen=True)
+class Mesh:
+    """A triangle mesh with per-vertex colours: vertices [m] (V, 3) float32, faces (F, 3) int32,
+    colours (V, 3) float32 and, for the robot, the link each vertex is attached to (V,) int32."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    colours: np.ndarray
+    link: np.ndarray | None = None
+
+    @staticmethod
+    def concat(meshes: Sequence[Mesh]) -> Mesh:
+        offsets = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
+        link = None if any(m.link is None for m in meshes) else np.concatenate([m.link for m in meshes])
+        return Mesh(np.concatenate([m.vertices for m in meshes]).astype(np.float32),
+                    np.concatenate([m.faces + o for m, o in zip(meshes, offsets)]).astype(np.int32),
+                    np.concatenate([m.colours for m in meshes]).astype(np.float32), link)
+
+
+def _mesh_of(tm, colour: tuple[float, float, float], link: int | None = None) -> Mesh:
+    v = np.asarray(tm.vertices, np.float32)
+    return Mesh(v, np.asarray(tm.faces, np.int32), np.tile(np.asarray(colour, np.float32), (len(v), 1)),
+                None if link is None else np.full(len(v), link, np.int32))
+
+
+def decimate(vertices: np.ndarray, faces: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex-clustering decimation: snap vertices to a grid of `cell` [m], merge each cell's vertices
+    into their mean, drop the faces that collapse. Coarse but robust, and keeps the silhouette to
+    within a cell; the Panda's visual meshes (12-22k faces per link) drop three- to fivefold at 6 mm
+    (the whole robot: 154k -> 59k triangles), for a software rasteriser."""
+    key = np.floor(vertices / cell).astype(np.int64)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    merged = np.zeros((len(counts), 3))
+    np.add.at(merged, inverse, vertices)
+    merged /= counts[:, None]
+    f = inverse[faces]
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)[1]  # one face per merged triple
+    used, f = np.unique(f[np.sort(first)], return_inverse=True)
+    return merged[used].astype(np.float32), f.reshape(-1, 3).astype(np.int32)
+
+
+def _link_colour(link_name: str, material: str | None) -> tuple[float, float, float]:
+    if link_name.endswith("_tip") or material == "white":
+        return TIP_COLOUR
+    if link_name.startswith("panda"):
+        return ARM_COLOUR
+    return HAND_COLOUR
+
+
+@functools.cache
+def robot_mesh(cell: float = 0.006) -> Mesh:
+    """The robot's visual meshes in their link frames, one Mesh with a link index per vertex (cached).
+
+    Link indices are those of `dexpour_ti.robot.model.load_model()` (the FK's order). Links with more
+    than 4000 faces (the Panda's) are decimated with `cell` [m]; 0 keeps every face.
+    """
+    import trimesh
+
+    from dexpour_ti.robot import assets
+    from dexpour_ti.robot.model import load_model, load_urdf
+
+    model = load_model()
+    parts = []
+    for lk in load_urdf().robot.links:
+        for vis in lk.visuals:
+            if vis.geometry.mesh is None:
+                continue
+            tm = trimesh.load(assets.resolve_uri(vis.geometry.mesh.filename), force="mesh")
+            tm.merge_vertices()
+            scale = vis.geometry.mesh.scale
+            if scale is not None:
+                tm.apply_scale(scale)
+            if vis.origin is not None:
+                tm.apply_transform(vis.origin)
+            v, f = np.asarray(tm.vertices), np.asarray(tm.faces)
+            if cell > 0 and len(f) > 4000:
+                v, f = decimate(v, f, cell)
+            colour = _link_colour(lk.name, vis.material.name if vis.material is not None else None)
+            parts.append(_mesh_of(trimesh.Trimesh(v, f, process=False), colour, model.link_index(lk.name)))
+    return Mesh.concat(parts)
+
+
+def _revolve(profile: Sequence[tuple[float, float]], colour: tuple[float, float, float], sections: int = 48) -> Mesh:
+    """Solid of revolution about z of a closed (radius [m], z [m]) profile."""
+    import trimesh
+
+    pts = np.asarray(list(profile) + [profile[0]], float)
+    return _mesh_of(trimesh.creation.revolve(pts, sections=sections), colour)
+
+
+def mug_mesh(mug: MugGeometry) -> Mesh:
+    """The mug in its frame (outer bottom centre at the origin, axis +z): wall, bottom and rim."""
+    R, r, H, t = mug.outer_radius, mug.inner_radius, mug.height, mug.bottom_thickness
+    return _revolve([(0.0, 0.0), (R, 0.0), (R, H), (r, H), (r, t), (0.0, t)], MUG_COLOUR)
+
+
+def bowl_mesh(bowl: BowlGeometry) -> Mesh:
+    """The bowl on its stand, the stand's foot centre at the origin (as `World.bowl_pos`)."""
+    ri, ro, z0, z1 = bowl.inner_radius, bowl.inner_radius + bowl.wall_thickness, bowl.bottom_z, bowl.rim_height
+    t = bowl.wall_thickness  # the world's bowl bottom is as thick as its wall
+    cup = _revolve([(0.0, z0), (ro, z0), (ro, z1), (ri, z1), (ri, z0 + t), (0.0, z0 + t)], BOWL_COLOUR, 64)
+    stand = _revolve([(0.0, 0.0), (bowl.stand_radius, 0.0), (bowl.stand_radius, z0), (0.0, z0)], STAND_COLOUR, 32)
+    return Mesh.concat([cup, stand])
+
+
+def floor_mesh(lo=(-1.5, -2.0), hi=(2.5, 2.0), tile: float = 0.25) -> Mesh:
+    """A checkerboard of `tile` [m] squares at z = 0 (slightly below, against z-fighting with the mug)."""
+    nx, ny = round((hi[0] - lo[0]) / tile), round((hi[1] - lo[1]) / tile)
+    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    i, j = i.reshape(-1), j.reshape(-1)
+    x0, y0 = lo[0] + i * tile, lo[1] + j * tile
+    z = np.full_like(x0, -5e-4)
+    corners = [(x0, y0), (x0 + tile, y0), (x0 + tile, y0 + tile), (x0, y0 + tile)]
+    v = np.stack([np.stack([cx, cy, z], axis=1) for cx, cy in corners], axis=1).reshape(-1, 3)
+    base = 4 * np.arange(len(x0))[:, None]
+    f = np.concatenate([base + [0, 1, 2], base + [0, 2, 3]]).astype(np.int32)
+    colour = np.where(((i + j) % 2 == 0)[:, None], FLOOR_COLOURS[0], FLOOR_COLOURS[1])
+    return Mesh(v.astype(np.float32), f, np.repeat(colour, 4, axis=0).astype(np.float32))
+
+
+# ====================================================================== cameras
+@dataclasses.dataclass(frozen=True)
+class CameraPose:
+    """A pinhole camera: position and look-at point [m], up vector, vertical field of view [deg]."""
+
+    position: tuple[float, float, float]
+    lookat: tuple[float, float, float]
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    fov: float = 45.0
+
+
+def camera_pose(name: str, state: FrameState, rim_height: float = 0.4) -> CameraPose:
+    """The preset `name` framed on one env: "side" (the paper's figures: robot, mug and bowl from the
+    front, slightly above), "top" (down into the bowl), "grasp" (close-up of the hand on the mug)."""
+    bowl = np.asarray(state.bowl_xy if state.bowl_xy is not None else state.mug_pos[:2], float)
+    if name == "side":
+        c = np.array([0.36, bowl[1] * 0.45, 0.42])
+        return CameraPose(tuple(c + [1.35, 0.32, 0.30]), tuple(c), fov=42.0)
+    if name == "top":
+        c = np.array([bowl[0], bowl[1], rim_height - 0.05])
+        return CameraPose(tuple(c + [0.18, 0.08, 0.62]), tuple(c), fov=40.0)
+    if name == "grasp":
+        m = np.asarray(state.mug_pos, float) + [0.0, 0.0, 0.09]
+        return CameraPose(tuple(m + [0.42, -0.30, 0.20]), tuple(m), fov=40.0)
+    raise ValueError(f"unknown camera {name!r}; choose one of {', '.join(CAMERAS)}")
+
+
+# ====================================================================== the renderer
+class SceneRenderer:
+    """Offscreen GGUI renderer of one env's scene; `render(state, camera)` returns an (H, W, 3) uint8 image.
+
+    One window (its Vulkan swap chain) is made per renderer; the robot, mug, bowl and floor meshes
+    are uploaded once and only their vertices move per frame. Needs Taichi initialised
+    (`dexpour_ti.backend.init_backend`) and a Vulkan driver (lavapipe on machines without a GPU).
+
+    Args:
+        mug, bowl: the scene's geometry (defaults: the task's).
+        resolution: (width, height) [px]; multiples of 16 keep the MP4 encoder from rescaling.
+        max_particles: initial capacity of the particle buffer (grows when a frame has more).
+        robot_cell: decimation cell of the Panda's meshes [m] (0: full meshes).
+    """
+
+    def __init__(self, *, mug: MugGeometry | None = None, bowl: BowlGeometry | None = None,
+                 resolution: tuple[int, int] = (960, 544), max_particles: int = 2048,
+                 robot_cell: float = 0.006) -> None:
+        import taichi as ti
+
+        from dexpour_ti.physics.config import BowlGeometry, MugGeometry
+
+        self.ti = ti
+        self.mug = MugGeometry() if mug is None else mug
+        self.bowl = BowlGeometry() if bowl is None else bowl
+        self.resolution = (int(resolution[0]), int(resolution[1]))
+        self.window = ti.ui.Window("dexpour", self.resolution, show_window=False, vsync=False)
+        self.canvas = self.window.get_canvas()
+        self.scene = self.window.get_scene()
+        self.camera = ti.ui.Camera()
+        self._robot = robot_mesh(robot_cell)
+        self._robot_f = self._upload(self._robot)
+        self._mug = mug_mesh(self.mug)
+        self._mug_f = self._upload(self._mug)
+        self._bowl = bowl_mesh(self.bowl)
+        self._bowl_f = self._upload(self._bowl)
+        self._floor_f = self._upload(floor_mesh())
+        self._particles = None
+        self._ensure_particles(max_particles)
+
+    # ---------------------------------------------------------------- buffers
+    def _upload(self, mesh: Mesh) -> dict[str, Any]:
+        ti = self.ti
+        f = {"v": ti.Vector.field(3, ti.f32, len(mesh.vertices)), "i": ti.field(ti.i32, mesh.faces.size),
+             "c": ti.Vector.field(3, ti.f32, len(mesh.vertices))}
+        f["v"].from_numpy(mesh.vertices)
+        f["i"].from_numpy(mesh.faces.reshape(-1))
+        f["c"].from_numpy(mesh.colours)
+        return f
+
+    def _ensure_particles(self, n: int) -> None:
+        if self._particles is None or self._particles.shape[0] < n:
+            self._particles = self.ti.Vector.field(3, self.ti.f32, max(int(n), 1))
+            self._particle_buf = np.zeros((self._particles.shape[0], 3), np.float32)
+
+    @property
+    def robot_num_faces(self) -> int:
+        return len(self._robot.faces)
+
+    # ---------------------------------------------------------------- drawing
+    def render(self, state: FrameState, camera: str | CameraPose = "side") -> np.ndarray:
+        """Draw `state` seen by `camera` (a preset name or a CameraPose): (H, W, 3) uint8, row 0 at the top."""
+        from dexpour_ti.physics.scene import quat_to_matrix
+
+        cam = camera_pose(camera, state, self.bowl.rim_height) if isinstance(camera, str) else camera
+        self.camera.position(*cam.position)
+        self.camera.lookat(*cam.lookat)
+        self.camera.up(*cam.up)
+        self.camera.fov(cam.fov)
+        sc = self.scene
+        sc.set_camera(self.camera)
+        sc.ambient_light((0.42, 0.42, 0.42))
+        sc.point_light(pos=(2.5, 1.5, 3.0), color=(0.55, 0.55, 0.55))
+        sc.point_light(pos=(-1.0, -2.0, 2.0), color=(0.22, 0.22, 0.22))
+        sc.mesh(self._floor_f["v"], self._floor_f["i"], per_vertex_color=self._floor_f["c"])
+        if state.link_pos is not None:
+            lk = self._robot.link
+            v = np.einsum("vij,vj->vi", state.link_rot[lk], self._robot.vertices) + state.link_pos[lk]
+            self._robot_f["v"].from_numpy(v.astype(np.float32))
+            sc.mesh(self._robot_f["v"], self._robot_f["i"], per_vertex_color=self._robot_f["c"], two_sided=True)
+        R = quat_to_matrix(state.mug_quat)
+        self._mug_f["v"].from_numpy((self._mug.vertices @ R.T + state.mug_pos).astype(np.float32))
+        sc.mesh(self._mug_f["v"], self._mug_f["i"], per_vertex_color=self._mug_f["c"], two_sided=True)
+        if state.bowl_xy is not None:
+            off = np.array([state.bowl_xy[0], state.bowl_xy[1], 0.0], np.float32)
+            self._bowl_f["v"].from_numpy(self._bowl.vertices + off)
+            sc.mesh(self._bowl_f["v"], self._bowl_f["i"], per_vertex_color=self._bowl_f["c"], two_sided=True)
+        n = len(state.particles)
+        if n:
+            self._ensure_particles(n)
+            self._particle_buf[:n] = state.particles
+            self._particles.from_numpy(self._particle_buf)
+            radius = state.particle_radius * (FLUID_DRAW_SCALE if state.fluid else 1.0)
+            # GGUI 1.7's particle shader sizes the sprite by the window's width where the projection
+            # uses its height: spheres come out W/H too large and poke through walls. Undo it.
+            radius *= self.resolution[1] / self.resolution[0]
+            sc.particles(self._particles, radius=radius, color=FLUID_COLOUR if state.fluid else PROXY_COLOUR,
+                         index_count=n)
+        self.canvas.set_background_color(BACKGROUND)
+        self.canvas.scene(sc)
+        buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4) float, column-major, origin bottom left
+        return (np.clip(buf[:, ::-1, :3].transpose(1, 0, 2), 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+    def render_env(self, env: DexPourVecEnv, env_index: int = 0, camera: str | CameraPose = "side") -> np.ndarray:
+        """Read env `env_index` of `env` and draw it."""
+        return self.render(frame_state(env, env_index), camera)
+
+    def render_grid(self, env: DexPourVecEnv, env_ids: Sequence[int], camera: str = "side",
+                    columns: int | None = None) -> np.ndarray:
+        """Several envs of a batch tiled row by row into one image (empty tiles are background)."""
+        return tile([self.render_env(env, i, camera) for i in env_ids], columns)
+
+
+def tile(images: Sequence[np.ndarray], columns: int | None = None) -> np.ndarray:
+    """Tile equal-sized (H, W, 3) images into a grid, `columns` wide (default: about square)."""
+    n = len(images)
+    cols = columns or int(np.ceil(np.sqrt(n)))
+    rows = int(np.ceil(n / cols))
+    h, w, _ = images[0].shape
+    out = np.empty((rows * h, cols * w, 3), np.uint8)
+    out[:] = (np.asarray(BACKGROUND) * 255).astype(np.uint8)
+    for k, img in enumerate(images):
+        r, c = divmod(k, cols)
+        out[r * h : (r + 1) * h, c * w : (c + 1) * w] = img
+    return out
+
+
+def caption(image: np.ndarray, text: str) -> np.ndarray:
+    """`text` written in the top left corner of a copy of `image` (dark grey, about 1/25 of its height)."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    im = Image.fromarray(image)
+    size = max(10, image.shape[0] // 25)
+    try:
+        font = ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1: one fixed size
+        font = ImageFont.load_default()
+    ImageDraw.Draw(im).text((size // 2, size // 3), text, fill=(40, 40, 40), font=font)
+    return np.asarray(im)
+
+
+# ====================================================================== colour masks (for tests and checks)
+def liquid_mask(image: np.ndarray, fluid: bool = True) -> np.ndarray:
+    """Bool (H, W): pixels of the fluid's blue (or the proxies' gold), under any of the scene's lighting."""
+    rgb = image[..., :3].astype(np.int32)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    if fluid:
+        return (b > 90) & (b - r > 60) & (b - g > 30)
+    return (r > 90) & (r - b > 80) & (g - b > 40)
+
+
+def colour_mask(image: np.ndarray, colour: tuple[float, float, float], tol: float = 0.05) -> np.ndarray:
+    """Bool (H, W): pixels whose chromaticity (rgb / sum) is within `tol` (L1) of `colour`'s and not dark.
+    Shading scales a surface's rgb, so comparing chromaticity finds a surface under any light."""
+    rgb = image[..., :3].astype(np.float64) + 1.0
+    c = np.asarray(colour, float) + 1.0 / 255.0
+    chroma = rgb / rgb.sum(axis=-1, keepdims=True)
+    return (np.abs(chroma - c / c.sum()).sum(axis=-1) < tol) & (rgb.sum(axis=-1) > 120)
+
+
+def filled_rows(mask: np.ndarray) -> np.ndarray:
+    """Bool (H, W): each row of `mask` filled between its first and last True pixel (the image region of a
+    convex object whose inside is hidden, e.g. a bowl seen from above with liquid in it)."""
+    out = np.zeros_like(mask)
+    for y in np.flatnonzero(mask.any(axis=1)):
+        xs = np.flatnonzero(mask[y])
+        out[y, xs[0] : xs[-1] + 1] = True
+    return out
+
+
+# ====================================================================== episodes and videos
+Policy = Callable[[np.ndarray], np.ndarray]
+"""obs (num_envs, obs_dim) -> actions (num_envs, action_dim) in [-1, 1]."""
+
+
+@dataclasses.dataclass
+class EpisodeVideo:
+    """What `render_episode` wrote and how long it took."""
+
+    out_dir: Path
+    num_frames: int
+    frames: list[Path]
+    """The PNG files (none with png=False)."""
+    mp4: Path | None
+    gif: Path | None
+    steps: int
+    """Control steps simulated (the longest of the episodes shown)."""
+    render_s_per_frame: float
+    """Mean wall time of drawing one frame and writing its PNG [s]."""
+    sim_s_per_step: float
+    """Mean wall time of one env step with the policy [s]."""
+    final_info: list[dict[str, float]]
+    """Per rendered panel, the episode's metrics from the env's `final_info` (empty if it did not end)."""
+
+
+def make_task_env(liquid: str, fill: float, seed: int, *, num_envs: int = 1, episode_seconds: float | None = None,
+                  overrides: dict[str, Any] | None = None) -> DexPourVecEnv:
+    """A DexPourVecEnv for rendering (autoreset off, no curriculum), as train/eval.py builds it.
+
+    `overrides`: further TaskConfig fields (a trained policy's action mode, ...)."""
+    from dexpour_ti.physics.config import Liquid
+    from dexpour_ti.task.config import TaskConfig
+    from dexpour_ti.task.env import DexPourVecEnv
+
+    try:
+        liq = Liquid[liquid.upper()]
+    except KeyError:
+        raise ValueError(f"unknown liquid {liquid!r}: use proxy or fluid") from None
+    kw: dict[str, Any] = dict(overrides or {})
+    kw.update(num_envs=num_envs, liquid=liq, fill=fill, curriculum=None, seed=seed)
+    if episode_seconds is not None:
+        kw["episode_seconds"] = episode_seconds
+    return DexPourVecEnv(TaskConfig(**kw), autoreset=False)
+
+
+def make_policy(env: DexPourVecEnv, policy: str = "expert", *, seed: int = 0) -> Policy:
+    """The policy callable of a baseline: "expert" (ScriptedExpert) or "random" (uniform actions)."""
+    if policy == "expert":
+        from dexpour_ti.task.expert import ScriptedExpert
+
+        expert = ScriptedExpert(env)
+        return lambda obs: expert.act()
+    if policy == "random":
+        rng = np.random.default_rng(seed)
+        return lambda obs: rng.uniform(-1.0, 1.0, (env.num_envs, env.action_dim))
+    raise ValueError(f"unknown policy {policy!r}: use expert or random, or --checkpoint PATH")
+
+
+def load_checkpoint(path: str | Path) -> tuple[Policy, dict[str, Any]]:
+    """A trained policy via the trainer's `train.policy_io.load_policy` (imported only here), and the
+    TaskConfig fields it was trained with that shape its spaces (plus its episode length)."""
+    try:
+        from train.policy_io import load_policy
+    except ModuleNotFoundError as err:
+        raise ImportError(f"a checkpoint needs the trainer's train/policy_io.py (load_policy(path) -> policy), "
+                          f"which cannot be imported ({err}); render --policy expert or random meanwhile") from None
+    loaded = load_policy(path)
+    return loaded, loaded.task_overrides()
+
+
+def render_episode(envs: DexPourVecEnv | Sequence[DexPourVecEnv], policies: Policy | Sequence[Policy],
+                   out_dir: str | Path, *, renderer: SceneRenderer | None = None, camera: str = "side",
+                   every: int = 4, env_index: int | None = 0, seed: int | None = None, fps: float = 30.0,
+                   png: bool = True, mp4: bool = True, gif: bool = False, max_steps: int | None = None,
+                   progress: bool = True, name: str = "episode",
+                   labels: Sequence[str] | None = None) -> EpisodeVideo:
+    """Run one episode per env (all envs side by side, left to right) and write its video.
+
+    Each env (made with autoreset=False) is reset (with `seed`, if given) and stepped with its policy
+    until the episode of the rendered env ends (`env_index`; None: all its envs, tiled in a grid);
+    an env that ended first keeps showing its last frame. Every `every`-th step (and the first and
+    last state) becomes a frame: `out_dir/frame_00000.png`..., `out_dir/{name}.mp4` at `fps`, and
+    with `gif` a half-size `out_dir/{name}.gif`. Several envs: the same policy and seed in proxy and
+    fluid give the side-by-side comparison. Each panel is captioned with its label (`labels`, one
+    per env, default none) and the episode time. Earlier `frame_*.png` in `out_dir` are removed.
+    """
+    import imageio.v2 as imageio
+
+    envs = [envs] if not isinstance(envs, Sequence) else list(envs)
+    policies = [policies] * len(envs) if callable(policies) else list(policies)
+    if len(policies) != len(envs):
+        raise ValueError(f"{len(envs)} envs but {len(policies)} policies")
+    if every < 1:
+        raise ValueError(f"every must be >= 1, got {every}")
+    for e in envs:
+        if e.autoreset:
+            raise ValueError("render_episode needs envs made with autoreset=False (the last frame must show "
+                             "the end of the episode, not the next one's start)")
+    if renderer is None:
+        cap = max(e.world.capacity for e in envs)
+        renderer = SceneRenderer(mug=envs[0].mug, bowl=envs[0].bowl, max_particles=cap)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for old in out.glob("frame_*.png"):
+        old.unlink()
+    ids = [list(range(e.num_envs)) if env_index is None else [env_index] for e in envs]
+    obs = [e.reset(seed=seed)[0] for e in envs]
+    done = [np.zeros(e.num_envs, bool) for e in envs]
+    finals: list[dict[int, dict[str, float]]] = [{} for _ in envs]
+    last_img: list[list[np.ndarray | None]] = [[None] * len(i) for i in ids]
+    frozen = [[False] * len(i) for i in ids]  # the panel showed its episode's last state
+    limit = max_steps if max_steps is not None else max(e.max_steps for e in envs)
+    writer = imageio.get_writer(out / f"{name}.mp4", fps=fps, codec="libx264", quality=7,
+                                macro_block_size=16, ffmpeg_log_level="error") if mp4 else None
+    gif_frames: list[np.ndarray] = []
+    frames: list[Path] = []
+    t_render = t_sim = 0.0
+    step = n_frames = 0
+
+    def shoot() -> None:
+        nonlocal t_render, n_frames
+        t0 = time.perf_counter()
+        panels = []
+        for k, e in enumerate(envs):
+            for j, i in enumerate(ids[k]):
+                if not frozen[k][j]:  # an ended panel keeps showing its final frame
+                    text = f"{labels[k]}  " if labels else ""
+                    text += f"t = {e.steps[i] * e.ctrl_dt:.1f} s" + (f"  (env {i})" if len(ids[k]) > 1 else "")
+                    last_img[k][j] = caption(renderer.render_env(e, i, camera), text)
+                    frozen[k][j] = bool(done[k][i])
+            panels.append(last_img[k][0] if len(ids[k]) == 1 else tile(last_img[k]))
+        img = np.concatenate(panels, axis=1) if len(panels) > 1 else panels[0]
+        if png:
+            path = out / f"frame_{n_frames:05d}.png"
+            imageio.imwrite(path, img)
+            frames.append(path)
+        n_frames += 1
+        if writer is not None:
+            writer.append_data(img)
+        if gif:
+            gif_frames.append(img[::2, ::2])
+        t_render += time.perf_counter() - t0
+
+    shoot()
+    while step < limit and not all(d[i].all() for d, i in zip(done, ids)):
+        t0 = time.perf_counter()
+        for k, e in enumerate(envs):
+            if all(done[k][i] for i in ids[k]):
+                continue
+            obs[k], _, term, trunc, info = e.step(policies[k](obs[k]))
+            ended = (term | trunc) & ~done[k]
+            for i in np.flatnonzero(ended):
+                finals[k][int(i)] = {key: np.asarray(v)[i].item() for key, v in info["final_info"].items()}
+            done[k] |= term | trunc
+        step += 1
+        t_sim += time.perf_counter() - t0
+        if step % every == 0 or all(d[i].all() for d, i in zip(done, ids)) or step == limit:
+            shoot()
+        if progress and step % 60 == 0:
+            print(f"[render] t = {step * envs[0].ctrl_dt:.0f} s, {n_frames} frames", file=sys.stderr, flush=True)
+    if writer is not None:
+        writer.close()
+    gif_path = None
+    if gif:
+        gif_path = out / f"{name}.gif"
+        imageio.mimsave(gif_path, gif_frames, duration=1000.0 / fps, loop=0)
+    return EpisodeVideo(out_dir=out, num_frames=n_frames, frames=frames, mp4=out / f"{name}.mp4" if mp4 else None,
+                        gif=gif_path, steps=step, render_s_per_frame=t_render / max(n_frames, 1),
+                        sim_s_per_step=t_sim / max(step, 1),
+                        final_info=[finals[k].get(i, {}) for k in range(len(envs)) for i in ids[k]])
+
+
+# ====================================================================== command line
+def _resolution(text: str) -> tuple[int, int]:
+    w, h = (int(x) for x in text.lower().split("x"))
+    return w, h
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--policy", default="expert", choices=("expert", "random"))
+    p.add_argument("--checkpoint", default=None, help="a trained policy file (policy.pt) or run folder, read by "
+                                                      "train.policy_io.load_policy; overrides --policy")
+    p.add_argument("--liquid", default="fluid", choices=("proxy", "fluid"))
+    p.add_argument("--fill", type=float, default=0.7, help="fill level of the mug (fraction of its capacity)")
+    p.add_argument("--out", type=Path, default=Path("runs/frames"))
+    p.add_argument("--every", type=int, default=4, help="one frame every K control steps (60 steps per second)")
+    p.add_argument("--fps", type=float, default=30.0, help="playback frame rate of the MP4 / GIF")
+    p.add_argument("--gif", action="store_true", help="also write a half-size GIF")
+    p.add_argument("--no-png", action="store_true", help="write the video only")
+    p.add_argument("--camera", default="side", choices=CAMERAS)
+    p.add_argument("--seed", type=int, default=3)
+    p.add_argument("--episode-seconds", type=float, default=None, help="episode time limit [s] (default: the task's)")
+    p.add_argument("--side-by-side", action="store_true", help="proxy (left) and fluid (right), same policy and seed")
+    p.add_argument("--num-envs", type=int, default=1)
+    p.add_argument("--env", type=int, default=0, help="which env of the batch to render")
+    p.add_argument("--grid", action="store_true", help="render every env of the batch, tiled")
+    p.add_argument("--resolution", type=_resolution, default=(960, 544), help="WxH of one panel [px]")
+    p.add_argument("--backend", default="taichi-cpu")
+    args = p.parse_args(argv)
+    from dexpour_ti.backend import init_backend
+
+    init_backend(args.backend, quiet=True)
+    overrides: dict[str, Any] = {}
+    loaded = None
+    if args.checkpoint is not None:
+        try:
+            loaded, overrides = load_checkpoint(args.checkpoint)
+        except (ImportError, ValueError, OSError) as e:  # the loader's PolicyFileError is a ValueError
+            p.error(f"--checkpoint {args.checkpoint}: {e}")
+    liquids = ("proxy", "fluid") if args.side_by_side else (args.liquid,)
+    envs = [make_task_env(liq, args.fill, args.seed, num_envs=args.num_envs, episode_seconds=args.episode_seconds,
+                          overrides=overrides) for liq in liquids]
+    if loaded is not None:
+        for e in envs:
+            if hasattr(loaded, "check_env"):
+                loaded.check_env(e)
+        policies = [loaded] * len(envs)
+    else:
+        policies = [make_policy(e, args.policy, seed=args.seed) for e in envs]
+    renderer = SceneRenderer(mug=envs[0].mug, bowl=envs[0].bowl, resolution=args.resolution,
+                             max_particles=max(e.world.capacity for e in envs))
+    who = args.checkpoint or args.policy
+    name = f"{Path(who).stem}_{'proxy_vs_fluid' if args.side_by_side else args.liquid}_{args.camera}"
+    t0 = time.perf_counter()
+    res = render_episode(envs, policies, args.out, renderer=renderer, camera=args.camera, every=args.every,
+                         env_index=None if args.grid else args.env, seed=args.seed, fps=args.fps,
+                         png=not args.no_png, gif=args.gif, name=name,
+                         labels=[LIQUID_LABELS[liq] for liq in liquids])
+    wall = time.perf_counter() - t0
+    n = res.num_frames
+    n_particles = [int(e.world.num_active_particles().max()) for e in envs]
+    where = f"{args.out}/frame_*.png, " if not args.no_png else ""
+    print(f"wrote {n} frames ({res.steps} steps, one frame every {args.every}) to {where}{res.mp4}"
+          + (f", {res.gif}" if res.gif else ""))
+    print(f"time per frame: {wall / max(n, 1) * 1e3:.0f} ms in all ({wall:.0f} s): drawing + PNG "
+          f"{res.render_s_per_frame * 1e3:.0f} ms, simulation {res.sim_s_per_step * 1e3:.0f} ms/step x {args.every}; "
+          f"{args.num_envs} env(s) x {len(envs)} ({'/'.join(liquids)}), {n_particles} particles per env, "
+          f"{renderer.resolution[0]}x{renderer.resolution[1]} px per panel, robot {renderer.robot_num_faces} triangles")
+    panels = [(liq, i) for liq in liquids for i in (range(args.num_envs) if args.grid else [args.env])]
+    for (liq, i), info in zip(panels, res.final_info):
+        if info:
+            print(f"{liq} env {i}: transfer efficiency {info.get('transfer_efficiency', float('nan')):.3f}, "
+                  f"spilled {info.get('spilled_fraction', float('nan')):.3f}, episode {res.steps} steps")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
