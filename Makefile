@@ -9,7 +9,7 @@ TORCH ?= torch==2.13.0
 STAMP := $(VENV)/.dexpour-ti-installed
 BACKEND ?= taichi-cpu
 
-.PHONY: install test train bench spheres clean
+.PHONY: install test train demo bench spheres clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,16 +23,16 @@ install: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-# The trainer (train/ppo.py) does not exist yet: until it does, the main job is the most complete
-# pipeline there is: the robot model's summary, the home pose drawn to runs/robot/, the scripted
-# friction grasp of the filled mug (runs/grasp/), and the scripted expert's full pour evaluated on the
-# DexPour task with proxy spheres (runs/eval_expert_proxy.json). It does not train anything.
+# The main job on a small default: pure PPO with the paper's settings, the `quick` preset (about 10
+# minutes on 2 cores). Leaves runs/ppo/quick/ with a checkpoint, policy.pt, progress.csv, TensorBoard
+# logs and reward.png. The paper's scale is `--preset paper` on a GPU; see README for the rest.
 train: $(STAMP)
-	@echo "NOTE: there is no trainer yet; running the robot model, the scripted grasp and the scripted expert's pour."
-	$(PY) -m dexpour_ti.robot --info --backend $(BACKEND)
-	$(PY) viz/plot_robot.py --backend $(BACKEND) --out runs/robot/home_pose.png
-	$(PY) viz/grasp_demo.py --liquid proxy --backend $(BACKEND) --out runs/grasp
+	$(PY) train/ppo.py --preset quick --backend $(BACKEND) --run-dir runs/ppo/quick --overwrite
+
+# The scripted expert: its pour evaluated on the task (proxies) and rendered in fluid.
+demo: $(STAMP)
 	$(PY) train/eval.py --policy expert --liquid proxy --fill 0.7 --episodes 2 --num-envs 2 --backend $(BACKEND) --json runs/eval_expert_proxy.json
+	$(PY) viz/render.py --policy expert --liquid fluid --fill 0.7 --backend $(BACKEND) --out runs/render/expert_fluid
 
 bench: $(STAMP)
 	$(PY) bench/kinematics.py --backend $(BACKEND) --num-envs 4096 --json runs/bench_kinematics.json

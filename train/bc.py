@@ -40,6 +40,12 @@ class BCSettings:
     log_std_after: float = -1.6
     """The PPO policy's exploration std after cloning (log, per action in [-1, 1] units): the clone's
     mean is good, so PPO starts from a narrow search around it."""
+    ppo_lr: float = 1e-5
+    """PPO's learning rate after cloning, from which the adaptive schedule moves it. With a std of 0.2
+    the KL of a mean shift grows 25-fold against std 1: at the paper's 5e-4 the first updates (KL 0.5+)
+    wrecked the clone before the schedule could lower the rate (measured: every episode fell over)."""
+    ppo_target_kl: float | None = 0.016
+    """SB3's early stop of an update whose KL exceeds 1.5 x this (not in the paper; a fine-tune guard)."""
 
 
 @dataclass
@@ -239,5 +245,6 @@ def warm_start(model, vecnorm, env, s: BCSettings, *, seed: int = 0, log=print) 
     log(f"[bc] critic fitted on the expert's returns: MSE {vloss:.4f} (returns' variance {ret.var():.3f})")
     with torch.no_grad():
         model.policy.log_std.fill_(s.log_std_after)
+    model.target_kl = s.ppo_target_kl
     summary.update(steps=int(len(allx.obs)), actor_mse=loss, critic_mse=vloss)
     return summary

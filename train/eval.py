@@ -45,7 +45,8 @@ def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int
 
         loaded = load_policy(checkpoint)
         task = loaded.task_overrides()
-        episode_seconds = episode_seconds or task.pop("episode_seconds", None)
+        trained_seconds = task.pop("episode_seconds", None)
+        episode_seconds = episode_seconds or trained_seconds
         policy = f"checkpoint:{checkpoint}"
     elif policy not in ("expert", "random"):
         raise ValueError(f"unknown policy {policy!r}: use expert or random, or give --checkpoint PATH")
@@ -112,15 +113,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--num-envs", type=int, default=10)
     p.add_argument("--num-spheres", type=int, default=32)
     p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--episode-seconds", type=float, default=None, help="episode time limit [s] (default: the task's)")
     p.add_argument("--backend", default="taichi-cpu")
     p.add_argument("--json", default=None, help="write the result here")
+    p.add_argument("--video", default=None, help="also render the first evaluation episode (its seed) to this folder "
+                                                 "(viz/render.py: PNG frames and an MP4)")
     args = p.parse_args(argv)
     from dexpour_ti.backend import init_backend
 
     init_backend(args.backend, quiet=True)
     fills = [float(f) for f in args.fills.split(",")] if args.fills else [args.fill]
     results = [evaluate(args.policy, args.liquid, f, args.episodes, args.num_envs, args.seed, args.num_spheres,
-                        checkpoint=args.checkpoint) for f in fills]
+                        checkpoint=args.checkpoint, episode_seconds=args.episode_seconds) for f in fills]
     result = results[0] if len(results) == 1 else {"table": results}
     text = json.dumps(result, indent=1)
     if args.json:
@@ -129,6 +133,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {args.json}", file=sys.stderr)
     for r in results:
         print(json.dumps({k: v for k, v in r.items() if k != "per_episode"}))
+    if args.video:
+        from viz import render
+
+        who = ["--checkpoint", args.checkpoint] if args.checkpoint else ["--policy", args.policy]
+        extra = ["--episode-seconds", str(args.episode_seconds)] if args.episode_seconds else []
+        render.main(who + ["--liquid", args.liquid, "--fill", str(fills[0]), "--seed", str(args.seed), "--out",
+                           args.video, "--backend", args.backend] + extra)
     return 0
 
 

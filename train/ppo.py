@@ -134,13 +134,25 @@ def stage_for(iteration: int, curriculum) -> int:
     return len(curriculum) - 1
 
 
-def export(run: Path, model, vec, cfg, name: str = "policy.pt", meta: dict | None = None) -> Path:
-    from train.policy_io import SPACE_KEYS, export_policy
+def policy_task(task: dict) -> dict:
+    """What a policy file records of its task (from `task_config_dict`): the fields that shape its spaces,
+    the episode length, the liquid and fill it was trained on."""
+    from train.policy_io import SPACE_KEYS
 
-    task = {"episode_seconds": cfg.episode_seconds, **{k: getattr(cfg, k) for k in SPACE_KEYS},
-            "trained_liquid": cfg.liquid.name.lower(), "fill": cfg.fill}
-    return export_policy(run / name, model.policy, vec.obs_rms.mean, vec.obs_rms.var, clip_obs=vec.clip_obs,
-                         epsilon=vec.epsilon, task=task, meta=meta)
+    return {"episode_seconds": task["episode_seconds"], "trained_liquid": task["liquid"], "fill": task["fill"],
+            **{k: task[k] for k in SPACE_KEYS}}
+
+
+def export_to(path: Path, model, vec, task: dict, meta: dict | None = None) -> Path:
+    """The policy file of an SB3 model and its VecNormalize."""
+    from train.policy_io import export_policy
+
+    return export_policy(path, model.policy, vec.obs_rms.mean, vec.obs_rms.var, clip_obs=vec.clip_obs,
+                         epsilon=vec.epsilon, task=policy_task(task), meta=meta)
+
+
+def export(run: Path, model, vec, cfg, name: str = "policy.pt", meta: dict | None = None) -> Path:
+    return export_to(run / name, model, vec, task_config_dict(cfg), meta)
 
 
 def save_checkpoint(run: Path, model, vec, sched, cfg, iteration: int, wall: float, stage: int) -> Path:
@@ -217,12 +229,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--demo-noise", type=float, default=0.3, help="noise on the expert's executed actions (DART)")
     p.add_argument("--obs", default=None, choices=sorted(OBSERVATIONS),
                    help="paper: the paper's 104 values; bc: without the previous action, with the joint "
-                        "targets and the episode's elapsed time (default: bc with --demos, else paper)")
+                        "targets and the elapsed time (default: bc with --demos, else paper)")
     p.add_argument("--max-minutes", type=float, default=None, help="stop (and save) after this much wall time")
     p.add_argument("--checkpoint-every", type=int, default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--run-dir", default=None, help="default runs/ppo/<preset>-<ablation>-<time>")
     p.add_argument("--resume", default=None, help="a run folder: continue it from its latest checkpoint")
+    p.add_argument("--overwrite", action="store_true", help="start afresh in a --run-dir that already holds a run")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-plot", action="store_true", help="skip reward.png at the end")
     a = p.parse_args(argv)
@@ -246,7 +259,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def train(args: argparse.Namespace) -> int:
-    import torch
     from tqdm import tqdm
 
     from dexpour_ti.backend import init_backend
@@ -261,13 +273,21 @@ def train(args: argparse.Namespace) -> int:
     if args.demos < 0:
         raise ValueError("--demos must be >= 0")
     cfg = build_task_config(args, p)
-    init_backend(args.backend, quiet=True)
-    torch.set_num_threads(max(torch.get_num_threads(), 1))
-    env = DexPourVecEnv(cfg)
-    steps_per_iter = p.ppo.n_steps * env.num_envs
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run = Path(args.run_dir or args.resume or ROOT / "runs" / "ppo" / f"{p.name}-{args.ablation}-{stamp}")
+    if not args.resume and (run / "checkpoints").exists():
+        if not getattr(args, "overwrite", False):
+            raise CheckpointError(f"{run} already holds a run: continue it with --resume {run}, or pass --overwrite "
+                                  f"to start afresh there, or choose another --run-dir")
+        for old in ("checkpoints", "tb", "progress.csv", "policy.pt", "policy_bc.pt", "bc.json"):
+            if (run / old).is_dir():
+                shutil.rmtree(run / old)
+            else:
+                (run / old).unlink(missing_ok=True)
     run.mkdir(parents=True, exist_ok=True)
+    init_backend(args.backend, quiet=True)
+    env = DexPourVecEnv(cfg)
+    steps_per_iter = p.ppo.n_steps * env.num_envs
     say = (lambda m: tqdm.write(m, file=sys.stderr)) if not args.no_progress else (lambda m: print(m, file=sys.stderr))
     columns = csv_columns()
     if args.resume:
@@ -306,8 +326,11 @@ def train(args: argparse.Namespace) -> int:
         summary["wall_s"] = time.time() - t_start
         (run / "bc.json").write_text(json.dumps(summary, indent=1))
         export(run, model, vec, cfg, name="policy_bc.pt", meta={"bc": summary})
-        say(f"[bc] warm start done in {summary['wall_s']:.0f} s; the clone is in {run / 'policy_bc.pt'}")
+        sched.lr = s.ppo_lr
         model._last_obs = None  # PPO starts from fresh episodes
+        save_checkpoint(run, model, vec, sched, cfg, 0, time.time() - t_start, 0)  # --resume skips the cloning
+        say(f"[bc] warm start done in {summary['wall_s']:.0f} s; the clone is in {run / 'policy_bc.pt'}; PPO starts "
+            f"at learning rate {sched.lr:g}, exploration std {np.exp(s.log_std_after):.2f}")
     collector = EpisodeCollector()
     stage = stage_for(iteration, cfg.curriculum)
     if cfg.curriculum is not None:

@@ -65,7 +65,7 @@ PRESETS: dict[str, TrainPreset] = {
     # what 2 CPU cores train in about 2 hours
     "cpu": TrainPreset(name="cpu", num_envs=64, iterations=1200, stage_until=(300, 600, 1200), checkpoint_every=50),
     # `make train`: about 10 minutes on 2 cores, to see the whole pipeline work
-    "quick": TrainPreset(name="quick", num_envs=16, iterations=60, stage_until=(15, 30, 60), checkpoint_every=20),
+    "quick": TrainPreset(name="quick", num_envs=16, iterations=250, stage_until=(60, 120, 250), checkpoint_every=50),
     # the test suite's smoke runs
     "smoke": TrainPreset(name="smoke", num_envs=2, iterations=2, stage_until=(1, 2, 2), checkpoint_every=1),
 }

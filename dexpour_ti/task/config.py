@@ -130,7 +130,7 @@ class TaskConfig:
     episode_seconds: float = 14.0
     """Time limit [s] (the paper does not give one; the scripted expert needs about 12 s)."""
     observe_time: bool = False
-    """Append the episode's elapsed fraction (step / max steps, in [0, 1]) to the observation. Not in the
+    """Append the episode's elapsed time [s] / 14 s (env.TIME_OBS_SCALE_S) to the observation. Not in the
     paper; the scripted expert is a function of time, so its clone needs it (train/bc.py)."""
     observe_targets: bool = False
     """Append the 23 joint position targets [rad] (the drives' set points, which the relative actions

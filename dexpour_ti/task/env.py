@@ -31,6 +31,12 @@ D = constants.DOF
 NUM_HAND_DOF = D - constants.NUM_ARM_DOF
 
 
+#: The optional time observation is the elapsed time over this [s] (the default episode length), the
+#: same whatever an env's own time limit: a policy that reads the clock keeps its timing in a shorter
+#: or longer episode.
+TIME_OBS_SCALE_S = 14.0
+
+
 def obs_layout(action_dim: int, observe_time: bool = False, observe_targets: bool = False,
                observe_prev_action: bool = True) -> dict[str, slice]:
     """Name -> slice of the observation vector (identical for proxies and fluid). The defaults are the
@@ -302,7 +308,7 @@ class DexPourVecEnv(VectorEnv):
                  "mug_pos": st.mug_pos, "mug_quat": L["quat"], "mug_vel": st.mug_vel, "mug_omega": st.mug_omega,
                  "target": st.target, "liquid_centroid": L["centroid"] - st.grasp_point,
                  "fingertip_touch": L["tip_contact"], "prev_action": self.prev_action,
-                 "joint_targets": self.targets, "time": (self.steps / self.max_steps)[:, None]}
+                 "joint_targets": self.targets, "time": (self.steps * self.ctrl_dt / TIME_OBS_SCALE_S)[:, None]}
         obs = np.zeros(self.observation_space.shape, np.float32)
         for k, sl in self.layout.items():
             obs[:, sl] = parts[k]

@@ -166,3 +166,20 @@ def test_palm_action_mode_moves_the_palm():
     p1 = ik.frame_pose(e.robot_q()[0]).translation
     assert p1[2] - p0[2] == pytest.approx(0.20, abs=0.02)
     assert np.linalg.norm((p1 - p0)[:2]) < 0.02
+
+
+def test_optional_observation_parts():
+    """The behaviour-cloning observation: no previous action, the joint targets, the clock (elapsed time
+    over 14 s, whatever the episode's own limit)."""
+    from dexpour_ti.task.env import TIME_OBS_SCALE_S
+
+    e = DexPourVecEnv(TaskConfig(num_envs=1, num_spheres=1, curriculum=None, episode_seconds=1.0, seed=2,
+                                 observe_time=True, observe_targets=True, observe_prev_action=False))
+    assert "prev_action" not in e.layout and e.observation_space.shape == (1, 81 + 23 + 1)
+    obs, _ = e.reset(seed=2)
+    assert obs[0, e.layout["time"]][0] == 0.0
+    a = np.full((1, 23), 0.5)
+    for k in range(3):
+        obs = e.step(a)[0]
+    assert obs[0, e.layout["time"]][0] == pytest.approx(3 * e.ctrl_dt / TIME_OBS_SCALE_S)
+    np.testing.assert_allclose(obs[0, e.layout["joint_targets"]], e.targets[0], atol=1e-6)

@@ -165,3 +165,52 @@ def test_behaviour_cloning_warm_start(tmp_path):
     assert vec.obs_rms.count == before_count  # frozen for PPO
     assert np.isfinite(summary["critic_mse"])
     assert torch.allclose(model.policy.log_std, torch.full_like(model.policy.log_std, s.log_std_after))
+    assert model.target_kl == s.ppo_target_kl
+
+
+def test_eval_cli_writes_json_and_video(run1, tmp_path):
+    from train import eval as ev
+
+    out = tmp_path / "eval.json"
+    assert ev.main(["--checkpoint", str(run1), "--liquid", "proxy", "--episodes", "1", "--num-envs", "1",
+                    "--episode-seconds", "0.2", "--json", str(out), "--video", str(tmp_path / "video")]) == 0
+    res = json.loads(out.read_text())
+    assert res["mean_episode_steps"] == 12 and res["per_episode"]["seed"] == [1000]
+    assert list((tmp_path / "video").glob("*.mp4")) and len(list((tmp_path / "video").glob("frame_*.png"))) >= 3
+
+
+def test_ablate_smoke(tmp_path):
+    """One preset through the whole study: train (subprocess), evaluate in fluid, table and chart."""
+    from train import ablate
+
+    out = tmp_path / "abl"
+    assert ablate.main(["--preset", "smoke", "--iterations", "1", "--configs", "goal_only", "--eval-episodes", "1",
+                        "--eval-num-envs", "1", "--fill", "0.2", "--episode-seconds", "0.2", "--out", str(out)]) == 0
+    with open(out / "table.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["config"] for r in rows] == ["goal_only"] and rows[0]["paper_config"] == "7"
+    assert rows[0]["iterations"] == "1" and rows[0]["transfer_efficiency"] != ""
+    assert "| 7 | goal_only |" in (out / "table.md").read_text()
+    assert (out / "table.png").is_file()
+
+
+def test_a_run_folder_is_not_overwritten_by_accident(run1, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(run1, run)
+    with pytest.raises(ppo.CheckpointError, match="already holds a run"):
+        ppo.main(ARGS + ["--run-dir", str(run), "--iterations", "1"])
+
+
+def test_ppo_with_demos_end_to_end(tmp_path):
+    """`--demos`: the clone and its summary are saved, a checkpoint at iteration 0 lets --resume skip the
+    cloning, and PPO starts at the fine-tuning learning rate."""
+    run = tmp_path / "bc"
+    assert ppo.main(ARGS + ["--run-dir", str(run), "--iterations", "1", "--demos", "2", "--dagger-rounds", "0",
+                            "--episode-seconds", "0.5"]) == 0
+    assert (run / "policy_bc.pt").is_file() and json.loads((run / "bc.json").read_text())["steps"] == 2 * 30
+    assert (run / "checkpoints" / "iter_000000").is_dir() and (run / "checkpoints" / "iter_000001").is_dir()
+    r = rows(run)
+    assert len(r) == 1 and float(r[0]["lr"]) == pytest.approx(bc.BCSettings(demos=1).ppo_lr)
+    assert policy_io.load_policy(run / "policy_bc.pt").obs_dim == 81 + 23 + 1

@@ -1,0 +1,123 @@
+"""The paper's Table III on this machine: what one PPO iteration costs when the mug holds proxy spheres
+(APA, 32) versus PBF fluid (32 particles as the paper compares - here the coarsest lattice that fits in
+the mug - and the evaluation resolution, 1 cm), at the same number of envs, in one run.
+
+    python bench/train_cost.py --num-envs 1024 --iterations 2 --json runs/train_cost.json --md runs/train_cost.md
+
+Each configuration runs in its own process (its own peak memory): the task env and SB3 PPO with the
+paper's settings (train/presets.py), one warm-up iteration (Taichi compiles its kernels), then
+`--iterations` timed iterations of 16 env steps per env plus the update. Prints one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bench._emit import emit  # noqa: E402
+
+CONFIGS = {
+    "proxy_32": {"liquid": "proxy", "particles": 32},
+    "fluid_32": {"liquid": "fluid", "particles": 32},
+    "fluid_eval": {"liquid": "fluid", "spacing": 0.01},
+}
+
+
+def worker(name: str, num_envs: int, iterations: int, backend: str) -> dict:
+    """Time PPO iterations of one configuration in this process."""
+    from dexpour_ti.backend import init_backend
+    from dexpour_ti.physics import scene
+    from dexpour_ti.physics.config import Liquid
+    from dexpour_ti.task.config import TaskConfig, ablation
+    from dexpour_ti.task.env import DexPourVecEnv
+    from train.ppo import make_model
+    from train.presets import preset
+
+    init_backend(backend, quiet=True)
+    c = CONFIGS[name]
+    kw = {}
+    if c["liquid"] == "fluid":
+        mug = scene.MugGeometry()
+        kw["particle_spacing"] = c.get("spacing") or scene.spacing_for_count(mug, 0.7, c["particles"])
+    base = TaskConfig(num_envs=num_envs, liquid=Liquid[c["liquid"].upper()], fill=0.7, num_spheres=32, seed=0, **kw)
+    cfg = ablation("full", base)  # no curriculum: 32 spheres throughout
+    env = DexPourVecEnv(cfg)
+    p = preset("cpu")
+    model, _, _ = make_model(env, p, seed=0)
+    steps = p.ppo.n_steps * num_envs
+    t0 = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    warm = time.perf_counter() - t0
+    times = []
+    for _ in range(iterations):
+        t0 = time.perf_counter()
+        model.learn(steps, reset_num_timesteps=False)
+        times.append(time.perf_counter() - t0)
+    particles = int(env.world.num_active_particles().max())
+    return {"config": name, "liquid": c["liquid"], "particles_per_env": particles,
+            "particle_spacing_m": kw.get("particle_spacing"), "num_envs": num_envs,
+            "samples_per_iteration": steps, "warmup_s": warm, "iteration_s": times,
+            "mean_iteration_s": sum(times) / len(times), "samples_per_s": steps * len(times) / sum(times),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
+def markdown(rows: list[dict]) -> str:
+    base = next((r for r in rows if r["config"] == "proxy_32" and "error" not in r), None)
+    out = ["| configuration | particles / env | envs | s / iteration | samples / s | peak RSS [MB] | time vs proxy |",
+           "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            out.append(f"| {r['config']} | | | failed: {r['error']} | | | |")
+            continue
+        ratio = r["mean_iteration_s"] / base["mean_iteration_s"] if base else float("nan")
+        out.append(f"| {r['config']} | {r['particles_per_env']} | {r['num_envs']} | {r['mean_iteration_s']:.2f} | "
+                   f"{r['samples_per_s']:.0f} | {r['peak_rss_mb']:.0f} | {ratio:.2f}x |")
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--num-envs", type=int, default=1024, help="the paper compares at 1024")
+    ap.add_argument("--iterations", type=int, default=2, help="timed iterations after the warm-up")
+    ap.add_argument("--configs", default=",".join(CONFIGS))
+    ap.add_argument("--backend", default="taichi-cpu")
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--md", type=Path, default=None)
+    ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.worker:
+        print("RESULT " + json.dumps(worker(a.worker, a.num_envs, a.iterations, a.backend)), flush=True)
+        return 0
+    rows = []
+    for name in a.configs.split(","):
+        if name not in CONFIGS:
+            raise SystemExit(f"error: unknown configuration {name!r}; choose from {sorted(CONFIGS)}")
+        print(f"[train_cost] {name} at {a.num_envs} envs ...", file=sys.stderr, flush=True)
+        proc = subprocess.run([sys.executable, __file__, "--worker", name, "--num-envs", str(a.num_envs),
+                               "--iterations", str(a.iterations), "--backend", a.backend],
+                              capture_output=True, text=True)
+        lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+        if proc.returncode != 0 or not lines:
+            rows.append({"config": name, "error": (proc.stderr.strip().splitlines() or ["?"])[-1][:200]})
+        else:
+            rows.append(json.loads(lines[-1][7:]))
+        print(f"[train_cost] {name}: {rows[-1].get('mean_iteration_s', 'failed')} s / iteration", file=sys.stderr)
+    table = markdown(rows)
+    if a.md:
+        a.md.parent.mkdir(parents=True, exist_ok=True)
+        a.md.write_text(table)
+    print(table, file=sys.stderr)
+    emit({"benchmark": "train_cost", "num_envs": a.num_envs, "iterations": a.iterations, "results": rows}, a.json)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
