@@ -155,6 +155,19 @@ def export(run: Path, model, vec, cfg, name: str = "policy.pt", meta: dict | Non
     return export_to(run / name, model, vec, task_config_dict(cfg), meta)
 
 
+def render_video(run: Path, model, vec, cfg, iteration: int, args, say) -> None:
+    """An episode of the current (deterministic) policy in the training liquid, as RUN/videos/iter_N/*.mp4."""
+    from viz import render
+
+    path = export(run, model, vec, cfg, name=f"videos/policy_iter_{iteration:06d}.pt")
+    out = run / "videos" / f"iter_{iteration:06d}"
+    render.main(["--checkpoint", str(path), "--liquid", args.liquid, "--fill", str(args.fill), "--out", str(out),
+                 "--no-png", "--every", "8", "--resolution", "480x272", "--backend", args.backend,
+                 "--seed", str(args.seed)])
+    path.unlink()
+    say(f"[ppo] iteration {iteration}: video in {out}")
+
+
 def save_checkpoint(run: Path, model, vec, sched, cfg, iteration: int, wall: float, stage: int) -> Path:
     ck = run / "checkpoints" / f"iter_{iteration:06d}"
     tmp = ck.with_name(ck.name + ".tmp")
@@ -232,6 +245,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                         "targets and the elapsed time (default: bc with --demos, else paper)")
     p.add_argument("--max-minutes", type=float, default=None, help="stop (and save) after this much wall time")
     p.add_argument("--checkpoint-every", type=int, default=None)
+    p.add_argument("--video-every", type=int, default=0,
+                   help="every N iterations, render an episode of the current policy to RUN/videos/ (0: never)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--run-dir", default=None, help="default runs/ppo/<preset>-<ablation>-<time>")
     p.add_argument("--resume", default=None, help="a run folder: continue it from its latest checkpoint")
@@ -384,6 +399,8 @@ def train(args: argparse.Namespace) -> int:
         if iteration % p.checkpoint_every == 0:
             save_checkpoint(run, model, vec, sched, cfg, iteration, wall(), stage)
             last_ck = iteration
+        if getattr(args, "video_every", 0) and iteration % args.video_every == 0:
+            render_video(run, model, vec, cfg, iteration, args, say)
     bar.close()
     if last_ck != iteration or not (run / "checkpoints").exists():
         save_checkpoint(run, model, vec, sched, cfg, iteration, wall(), stage)

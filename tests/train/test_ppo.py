@@ -26,7 +26,7 @@ def rows(run):
 def run1(tmp_path_factory):
     """One iteration of the smoke preset (checkpoint every iteration)."""
     run = tmp_path_factory.mktemp("ppo") / "run"
-    assert ppo.main(ARGS + ["--run-dir", str(run), "--iterations", "1"]) == 0
+    assert ppo.main(ARGS + ["--run-dir", str(run), "--iterations", "1", "--video-every", "1"]) == 0
     return run
 
 
@@ -39,6 +39,7 @@ def test_run_folder(run1):
     assert set(ppo.csv_columns()) == set(r[0])
     assert float(r[0]["kl"]) >= 0 and float(r[0]["lr"]) == pytest.approx(5e-4)
     assert any((run1 / "tb").iterdir())
+    assert list((run1 / "videos" / "iter_000001").glob("*.mp4"))  # --video-every
     d = torch.load(run1 / "policy.pt", weights_only=True)  # loads without unpickling
     assert d["format"] == policy_io.FORMAT
     pol = policy_io.load_policy(run1)
