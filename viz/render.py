@@ -301,7 +301,14 @@ class SceneRenderer:
 
     # ---------------------------------------------------------------- drawing
     def render(self, state: FrameState, camera: str | CameraPose = "side") -> np.ndarray:
-        """Draw `state` seen by `camera` (a preset name or a CameraPose): (H, W, 3) uint8, row 0 at the top."""
+        """Draw `state` seen by `camera` (a preset name or a CameraPose): (H, W, 3) uint8, row 0 at the top.
+
+        Drawn and read back twice: late in the full test suite the offscreen read-back returned the
+        previous frame (cause not found; lavapipe, Taichi 1.7). The second read is right in both cases."""
+        self._draw(state, camera)
+        return self._draw(state, camera)
+
+    def _draw(self, state: FrameState, camera: str | CameraPose) -> np.ndarray:
         from dexpour_ti.physics.scene import quat_to_matrix
 
         cam = camera_pose(camera, state, self.bowl.rim_height) if isinstance(camera, str) else camera
@@ -342,6 +349,13 @@ class SceneRenderer:
         self.canvas.scene(sc)
         buf = self.window.get_image_buffer_as_numpy()  # (W, H, 4) float, column-major, origin bottom left
         return (np.clip(buf[:, ::-1, :3].transpose(1, 0, 2), 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+    def close(self) -> None:
+        """Destroy the offscreen window. Keep one renderer alive per process: with several GGUI windows
+        open, a window's read-back returned another frame's pixels (seen in the test suite)."""
+        if self.window is not None:
+            self.window.destroy()
+            self.window = None
 
     def render_env(self, env: DexPourVecEnv, env_index: int = 0, camera: str | CameraPose = "side") -> np.ndarray:
         """Read env `env_index` of `env` and draw it."""
@@ -635,10 +649,13 @@ def main(argv: list[str] | None = None) -> int:
     who = args.checkpoint or args.policy
     name = f"{Path(who).stem}_{'proxy_vs_fluid' if args.side_by_side else args.liquid}_{args.camera}"
     t0 = time.perf_counter()
-    res = render_episode(envs, policies, args.out, renderer=renderer, camera=args.camera, every=args.every,
-                         env_index=None if args.grid else args.env, seed=args.seed, fps=args.fps,
-                         png=not args.no_png, gif=args.gif, name=name,
-                         labels=[LIQUID_LABELS[liq] for liq in liquids])
+    try:
+        res = render_episode(envs, policies, args.out, renderer=renderer, camera=args.camera, every=args.every,
+                             env_index=None if args.grid else args.env, seed=args.seed, fps=args.fps,
+                             png=not args.no_png, gif=args.gif, name=name,
+                             labels=[LIQUID_LABELS[liq] for liq in liquids])
+    finally:
+        renderer.close()
     wall = time.perf_counter() - t0
     n = res.num_frames
     n_particles = [int(e.world.num_active_particles().max()) for e in envs]

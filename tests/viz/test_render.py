@@ -69,9 +69,7 @@ def test_cameras_and_env_selection(setup):
         for b in render.CAMERAS:
             if a < b:
                 assert _diff(imgs[a], imgs[b]).mean() > 0.1, f"cameras {a} and {b} show the same picture"
-    # env 1 has its own randomised mug and bowl positions. Rendered twice: once in CI, under load, the
-    # read-back returned the previous frame (env 0's), a suspected race in GGUI's offscreen read-back.
-    r.render_env(env, 1, "grasp")
+    # env 1 has its own randomised mug and bowl positions
     assert _diff(r.render_env(env, 1, "grasp"), imgs["grasp"]).mean() > 0.005
     with pytest.raises(ValueError, match="env_index"):
         render.frame_state(env, 2)
