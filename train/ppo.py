@@ -7,7 +7,8 @@
 
 A run folder holds config.json (everything resolved), progress.csv (one row per iteration),
 tb/ (TensorBoard), checkpoints/iter_N/ (SB3 zip + normalisation + state, for --resume), policy.pt
-(actor + observation statistics, weights only: what eval and rendering load) and reward.png.
+(actor + observation statistics, weights only: what eval and rendering load), policy_best.pt (the
+checkpoint whose episodes transferred most, see `best_score`) and reward.png.
 """
 
 from __future__ import annotations
@@ -168,7 +169,17 @@ def render_video(run: Path, model, vec, cfg, iteration: int, args, say) -> None:
     say(f"[ppo] iteration {iteration}: video in {out}")
 
 
-def save_checkpoint(run: Path, model, vec, sched, cfg, iteration: int, wall: float, stage: int) -> Path:
+def best_score(episodes: list[dict]) -> tuple[float, float] | None:
+    """How a checkpoint's episodes rank for policy_best.pt: mean transfer efficiency (the paper's headline
+    metric, the same scale in every curriculum stage), ties broken by mean return; None without episodes."""
+    m = episode_means(episodes, ["transfer_efficiency", "episode_return"])
+    if m["episode_return"] is None:
+        return None
+    return round(m["transfer_efficiency"] or 0.0, 3), round(m["episode_return"], 3)
+
+
+def save_checkpoint(run: Path, model, vec, sched, cfg, iteration: int, wall: float, stage: int,
+                    best: dict | None = None) -> Path:
     ck = run / "checkpoints" / f"iter_{iteration:06d}"
     tmp = ck.with_name(ck.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -176,7 +187,7 @@ def save_checkpoint(run: Path, model, vec, sched, cfg, iteration: int, wall: flo
     model.save(tmp / "model.zip")
     vec.save(str(tmp / "vecnormalize.pkl"))
     (tmp / "state.json").write_text(json.dumps({"iteration": iteration, "timesteps": int(model.num_timesteps),
-                                                "lr": sched.lr, "wall_s": wall, "stage": stage}))
+                                                "lr": sched.lr, "wall_s": wall, "stage": stage, "best": best}))
     shutil.rmtree(ck, ignore_errors=True)
     tmp.rename(ck)
     export(run, model, vec, cfg, meta={"iteration": iteration, "timesteps": int(model.num_timesteps)})
@@ -294,7 +305,7 @@ def train(args: argparse.Namespace) -> int:
         if not getattr(args, "overwrite", False):
             raise CheckpointError(f"{run} already holds a run: continue it with --resume {run}, or pass --overwrite "
                                   f"to start afresh there, or choose another --run-dir")
-        for old in ("checkpoints", "tb", "progress.csv", "policy.pt", "policy_bc.pt", "bc.json"):
+        for old in ("checkpoints", "tb", "progress.csv", "policy.pt", "policy_best.pt", "policy_bc.pt", "bc.json"):
             if (run / old).is_dir():
                 shutil.rmtree(run / old)
             else:
@@ -357,6 +368,22 @@ def train(args: argparse.Namespace) -> int:
         return wall0 + time.time() - t_start
 
     last_ck = iteration
+    best = state.get("best") if args.resume else None  # policy_best.pt's rank and iteration
+    window: list[dict] = []  # the episodes that ended since the last checkpoint
+
+    def checkpoint() -> None:
+        nonlocal best, last_ck
+        score = best_score(window)
+        if score is not None and (best is None or tuple(score) > tuple(best["score"])):
+            best = {"score": list(score), "iteration": iteration, "episodes": len(window)}
+            export(run, model, vec, cfg, name="policy_best.pt",
+                   meta={"iteration": iteration, "timesteps": int(model.num_timesteps), "best": best})
+            say(f"[ppo] iteration {iteration}: best so far (transfer {score[0]:.3f}, return {score[1]:.0f} over "
+                f"{len(window)} episodes) -> {run / 'policy_best.pt'}")
+        save_checkpoint(run, model, vec, sched, cfg, iteration, wall(), stage, best)
+        window.clear()
+        last_ck = iteration
+
     while iteration < p.iterations:
         if budget is not None and time.time() - t_start >= budget:
             say(f"[ppo] wall-time budget of {args.max_minutes} min reached at iteration {iteration}")
@@ -383,6 +410,7 @@ def train(args: argparse.Namespace) -> int:
         if kl is not None:
             sched.update(float(kl))
         eps = collector.take()
+        window.extend(eps)
         row["episodes"] = len(eps)
         row.update(episode_means(eps, [c for c in columns if c in EPISODE_KEYS or c.startswith("sum_")]))
         for k, v in row.items():
@@ -397,13 +425,12 @@ def train(args: argparse.Namespace) -> int:
             post.update(ret=f"{row['episode_return']:.0f}", transfer=f"{row['transfer_efficiency']:.2f}")
         bar.set_postfix(post)
         if iteration % p.checkpoint_every == 0:
-            save_checkpoint(run, model, vec, sched, cfg, iteration, wall(), stage)
-            last_ck = iteration
+            checkpoint()
         if getattr(args, "video_every", 0) and iteration % args.video_every == 0:
             render_video(run, model, vec, cfg, iteration, args, say)
     bar.close()
     if last_ck != iteration or not (run / "checkpoints").exists():
-        save_checkpoint(run, model, vec, sched, cfg, iteration, wall(), stage)
+        checkpoint()
     say(f"[ppo] {iteration} iterations, {model.num_timesteps} timesteps, {time.time() - t_start:.0f} s; "
         f"policy {run / 'policy.pt'}, log {run / 'progress.csv'}")
     if not args.no_plot:

@@ -62,8 +62,8 @@ PRESETS: dict[str, TrainPreset] = {
     # the paper's scale: 2048 envs, stages ending at 16k / 32k / 64k iterations (a GPU and days)
     "paper": TrainPreset(name="paper", num_envs=2048, iterations=64_000, stage_until=(16_000, 32_000, 64_000),
                          checkpoint_every=500),
-    # what 2 CPU cores train in about 2 hours
-    "cpu": TrainPreset(name="cpu", num_envs=64, iterations=1200, stage_until=(300, 600, 1200), checkpoint_every=50),
+    # what 2 CPU cores train in about 2 hours (measured ~2.2-2.4 s per iteration at 64 envs)
+    "cpu": TrainPreset(name="cpu", num_envs=64, iterations=3000, stage_until=(750, 1500, 3000), checkpoint_every=100),
     # `make train`: about 10 minutes on 2 cores, to see the whole pipeline work
     "quick": TrainPreset(name="quick", num_envs=16, iterations=250, stage_until=(60, 120, 250), checkpoint_every=50),
     # the test suite's smoke runs

@@ -164,7 +164,13 @@ class TaskConfig:
     settle_seconds: float = 1.0
     """How long the mug must stay empty before the episode ends [s]."""
     workspace_radius: float = 1.2
-    """The episode fails when the mug leaves this horizontal radius around the robot base [m]."""
+    """The mug has failed when it leaves this horizontal radius around the robot base [m]."""
+    end_on_failure: bool = False
+    """End (terminate) the episode when the mug lies on the floor or leaves the workspace. Off by default:
+    until the hand reaches the pre-grasp distance the paper's rewards are all penalties, so an early end is
+    a way out of them, and pure PPO learned just that (the `cpu` preset: mean episode length 150 -> 20
+    steps in 130 iterations, knocking the mug over). Off, a failed episode runs to its time limit paying
+    the penalties; `final_info` still says whether the mug fell or left."""
     seed: int = 0
 
     def __post_init__(self) -> None:

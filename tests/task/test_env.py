@@ -150,6 +150,33 @@ def test_blown_up_env_is_ended_and_reset(env):
     assert not env.world.blown_up_envs()[1]
 
 
+def test_a_fallen_mug_ends_the_episode_only_when_asked(env):
+    """By default a mug knocked over does not end the episode (an early end would be a way out of the
+    approach penalties); final_info still records the fall. With end_on_failure it terminates at once."""
+    import dataclasses
+
+    def knock_over():
+        env.reset(seed=8)
+        pos, _ = env.world.mug_pose()
+        r = env.mug.outer_radius
+        env.world.set_mug_pose([1], [pos[1, 0], pos[1, 1], r], quat=[np.cos(np.pi / 4), np.sin(np.pi / 4), 0, 0])
+
+    knock_over()
+    for k in range(STEPS):
+        obs, rew, term, trunc, info = env.step(np.zeros((2, 23)))
+        assert not term.any()
+    assert trunc.all() and not info["blown_up"].any()
+    assert info["final_info"]["fallen"].tolist() == [False, True]
+    default = env.cfg
+    env.cfg = dataclasses.replace(default, end_on_failure=True)
+    try:
+        knock_over()
+        obs, rew, term, trunc, info = env.step(np.zeros((2, 23)))
+        assert term.tolist() == [False, True] and info["final_info"]["fallen"][1]
+    finally:
+        env.cfg = default
+
+
 def test_palm_action_mode_moves_the_palm():
     from dexpour_ti.robot import ik
 

@@ -24,9 +24,10 @@ def rows(run):
 
 @pytest.fixture(scope="module")
 def run1(tmp_path_factory):
-    """One iteration of the smoke preset (checkpoint every iteration)."""
+    """One iteration of the smoke preset (checkpoint every iteration), 15-step episodes (one ends per env)."""
     run = tmp_path_factory.mktemp("ppo") / "run"
-    assert ppo.main(ARGS + ["--run-dir", str(run), "--iterations", "1", "--video-every", "1"]) == 0
+    assert ppo.main(ARGS + ["--run-dir", str(run), "--iterations", "1", "--video-every", "1",
+                            "--episode-seconds", "0.25"]) == 0
     return run
 
 
@@ -45,6 +46,17 @@ def test_run_folder(run1):
     pol = policy_io.load_policy(run1)
     a = pol(np.zeros((3, pol.obs_dim)))
     assert a.shape == (3, 23) and np.all(np.abs(a) <= 1)
+    best = policy_io.load_policy(run1 / "policy_best.pt")  # the one checkpoint is the best so far
+    assert best.meta["best"]["iteration"] == 1 and best.meta["best"]["episodes"] == int(r[0]["episodes"]) >= 2
+    assert best.meta["best"]["score"][1] == pytest.approx(float(r[0]["episode_return"]), abs=1e-3)
+
+
+def test_best_score_ranks_transfer_then_return():
+    eps = lambda tr, ret: [{"transfer_efficiency": tr, "episode_return": ret}] * 2  # noqa: E731
+    assert ppo.best_score([]) is None
+    assert ppo.best_score(eps(0.9, -5.0)) > ppo.best_score(eps(0.8, 900.0))  # transfer first
+    assert ppo.best_score(eps(0.0, 20.0)) > ppo.best_score(eps(0.0, 10.0))  # return breaks ties
+    assert ppo.best_score(eps(float("nan"), 3.0)) == (0.0, 3.0)  # no finite transfer counts as none
 
 
 def test_resume_continues_iterations_optimiser_and_normalisation(run1, tmp_path):
@@ -71,6 +83,8 @@ def test_resume_continues_iterations_optimiser_and_normalisation(run1, tmp_path)
 
     assert s1.lr == pytest.approx(adapt_lr(float(r[0]["lr"]), float(r[0]["kl"])))  # the schedule's state resumed
     assert s2.lr == pytest.approx(adapt_lr(float(r[1]["lr"]), float(r[1]["kl"])))
+    scores = [(round(float(x["transfer_efficiency"]), 3), round(float(x["episode_return"]), 3)) for x in r]
+    assert st2["best"]["iteration"] == 1 + int(np.argmax([s[0] * 1e9 + s[1] for s in scores]))  # best carried over
 
 
 def test_damaged_checkpoint_and_policy_are_refused(run1, tmp_path):
@@ -126,7 +140,8 @@ def test_normalised_returns_by_hand():
 
 def test_stage_for():
     cur = preset("cpu").curriculum()
-    assert [ppo.stage_for(i, cur) for i in (0, 299, 300, 599, 600, 5000)] == [0, 0, 1, 1, 2, 2]
+    a, b, c = preset("cpu").stage_until
+    assert [ppo.stage_for(i, cur) for i in (0, a - 1, a, b - 1, b, 10 * c)] == [0, 0, 1, 1, 2, 2]
     assert ppo.stage_for(7, None) == 0
 
 
