@@ -1,9 +1,18 @@
 """A scripted side grasp of the standing mug: joint targets over time from Pinocchio IK.
 
 Phases (s): approach the pre-grasp pose [0, 1] -> swing the thumb to the mug's side [1, 1.5] ->
-palm to the mug wall [1.5, 2] -> close the fingers and the thumb together [2, 2.7] (closing the
-fingers first pushed the mug 4 cm sideways and tipped it) -> lift [3.2, 4.7], smoothstep -> hold. The hand is only ever commanded through joint targets; whatever holds
-the mug is contact friction. With `close=False` the fingers stay open (the control experiment).
+palm to the mug wall [1.5, 2] -> close the thumb [2, 2.3] and the fingers [2, 2.7] (closing the
+fingers first pushed the mug 4 cm sideways and tipped it) -> lift [3.2, 4.7], smoothstep -> hold.
+The hand is only ever commanded through joint targets; whatever holds the mug is contact friction.
+With `close=False` the fingers stay open (the control experiment).
+
+The thumb is a post on two joint stops, the fingers squeeze the mug against it. Its base joint
+(joint_12.0, axis along the fingers' squeeze) carries the mug's weight on the thumb side, and at its
+upper limit (1.396) the weight presses it into the stop; joint_13.0 is where the squeeze presses it,
+so it is commanded to its upper limit (1.163) as well. The thumb used to close beyond contact
+(joint_13.0 to 0.86, joint_14.0 to 1.0) while touching the wall: the drive-limited flexion walked it up
+the wall, off the joint_12.0 stop (to 1.25), and at lift-off the weight pushed it back down to the
+stop: the thumb side of the mug dropped about 12 mm and the mug tilted 10 deg (proxies) / 6 deg (fluid).
 """
 
 from __future__ import annotations
@@ -17,12 +26,15 @@ from dexpour_ti.robot import constants, ik
 
 #: Hand posture for the approach: the home pose's (fingers nearly straight, thumb up and out of the way).
 HAND_OPEN = constants.HOME_QPOS[constants.NUM_ARM_DOF :].copy()
-#: Thumb rotated to the mug's side, still straight.
-THUMB_SIDE = np.array([1.396, 0.0, 0.0, 0.0])
-#: Closing targets: beyond contact, so that the drives saturate at their effort limit and squeeze. The
-#: thumb's meets the mug wall at about the height of the fingers' contact centroid (9-10 cm): higher, it
-#: tipped the mug 13 deg at lift-off.
-HAND_CLOSED = np.array([0.0, 1.0, 1.0, 1.0] * 3 + [1.396, 0.86, 1.0, 0.0])
+#: Thumb rotated to the mug's side: joints 12 and 13 at their upper limits (the stops the load will press
+#: them against, see the module docstring), joint 14 part flexed, 15 mm or more clear of the wall at the
+#: pre-grasp and contact palm poses.
+THUMB_SIDE = np.array([1.396, 1.163, 0.6, 0.0])
+#: Closing targets. Fingers: beyond contact, so that the drives saturate at their effort limit and
+#: squeeze. Thumb: joints 12 and 13 stay on their stops; joint 14 flexes a little beyond where the
+#: distal link (link_15.0) meets the wall, 7 cm up, opposite the fingertips (it settles at 0.87: the
+#: post takes the fingers' squeeze, 15 N, and nearly all the weight, on the joint_12.0 stop).
+HAND_CLOSED = np.array([0.0, 1.0, 1.0, 1.0] * 3 + [1.396, 1.163, 0.95, 0.0])
 
 
 def smoothstep(s: float) -> float:
@@ -39,7 +51,7 @@ class GraspTimes:
     thumb: float = 1.5
     contact: float = 2.0
     fingers: float = 2.7
-    thumb_close: tuple[float, float] = (2.0, 2.7)
+    thumb_close: tuple[float, float] = (2.0, 2.3)
     lift: tuple[float, float] = (3.2, 4.7)
 
 

@@ -4,10 +4,11 @@ not lift it (nothing attaches the mug to the hand).
 
 Envs: proxy world env 0 = closing hand, env 1 = open hand (the control); fluid world = closing hand.
 
-Hold quality (issue 4: slip of the mug in the palm < 5 mm over the 3 s hold, tilt < 5 deg): asserted
-for the slip and the rotation in the palm. The tilt from vertical is set at lift-off, when the
-drive-limited thumb gives under the load (measured: proxies 10.3 deg, fluid 6.4 deg); asserted < 12 deg,
-the 5 deg target is not met yet. See docs/physics.md.
+Hold quality (issue 4: slip of the mug in the palm < 5 mm over the 3 s hold, rotation in the palm
+< 5 deg, tilt from vertical < 5 deg at the end). Measured with the thumb as a post on its joint stops:
+proxies slip 0.75 mm, rotation 0.29 deg, tilt 1.3 deg, lifted 0.298 m; fluid 0.30 mm, 0.19 deg,
+1.8 deg, 0.297 m (the thumb closing beyond contact gave under the load at lift-off: tilt 10.3 / 6.4 deg).
+See docs/physics.md.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def test_proxy_grasp_lifts_by_friction(proxy_run):
     assert m["particles_lost"] == 0
     assert m["slip_m"] < 5e-3
     assert m["rotation_in_palm_deg"] < 5.0
-    assert m["tilt_deg"] < 12.0
+    assert m["tilt_deg"] < 5.0
     assert not proxy_run.world.blown_up_envs().any()
 
 
@@ -58,7 +59,7 @@ def test_fluid_grasp_lifts_by_friction(fluid_run):
     assert m["particles_lost"] == 0
     assert m["slip_m"] < 5e-3
     assert m["rotation_in_palm_deg"] < 5.0
-    assert m["tilt_deg"] < 12.0
+    assert m["tilt_deg"] < 5.0
 
 
 def test_fingertips_report_touch_while_holding(proxy_run):
