@@ -8,7 +8,8 @@ Reads `RUN/progress.csv` (one row per iteration, written by train/ppo.py; episod
 in iterations where no episode ended) and `RUN/config.json` ("preset", "curriculum"). A stage's
 reward is the sum of its terms' `sum_<term>` columns (dexpour_ti.task.config.STAGE_TERMS): the
 weighted reward an episode collected from that stage, on average over the episodes that ended in the
-iteration. Curves are smoothed (a moving average over iterations that had episodes), raw values faint.
+iteration. Curves are smoothed (a moving average over iterations that had episodes, weighted by their episode
+counts), raw values faint.
 """
 
 from __future__ import annotations
@@ -82,17 +83,21 @@ def stage_boundaries(cols: dict[str, np.ndarray], config: dict) -> list[float]:
     return [float(c["until_iteration"]) for c in cur[:-1] if c.get("until_iteration", math.inf) <= hi]
 
 
-def smooth(x: np.ndarray, y: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
-    """Moving average of the finite points of y over `window` of them (centred, shrinking at the ends)."""
+def smooth(x: np.ndarray, y: np.ndarray, window: int, weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Moving average of the finite points of y over `window` of them (centred, shrinking at the ends),
+    weighted by `weights` (the episodes each row averages: a row of one episode counts one, not 64)."""
     ok = np.isfinite(y) & np.isfinite(x)
-    x, y = x[ok], y[ok]
+    wt = np.ones_like(y) if weights is None else np.where(np.isfinite(weights), weights, 0.0)
+    ok &= wt > 0
+    x, y, wt = x[ok], y[ok], wt[ok]
     if len(y) == 0 or window <= 1:
         return x, y
     w = min(window, len(y))
-    c = np.cumsum(np.concatenate([[0.0], y]))
+    c = np.cumsum(np.concatenate([[0.0], wt * y]))
+    n = np.cumsum(np.concatenate([[0.0], wt]))
     lo = np.clip(np.arange(len(y)) - w // 2, 0, len(y))
     hi = np.clip(np.arange(len(y)) + (w - w // 2), 0, len(y))
-    return x, (c[hi] - c[lo]) / (hi - lo)
+    return x, (c[hi] - c[lo]) / (n[hi] - n[lo])
 
 
 def run_label(run_dir: Path, config: dict) -> str:
@@ -118,7 +123,7 @@ def plot(runs: list[Path], out: Path, *, window: int | None = None, x_key: str =
                 styles = ("-", "--", ":", "-.", (0, (5, 1, 1, 1)))
                 for (key, name), ls in zip(items, styles):
                     if key in cols and np.isfinite(cols[key]).any():
-                        xs, ys = smooth(x, cols[key], w)
+                        xs, ys = smooth(x, cols[key], w, cols.get("episodes"))
                         ax.plot(xs, ys, color=colour, ls=ls, lw=1.5,
                                 label=name if k == 0 else None)
                 continue
@@ -132,7 +137,7 @@ def plot(runs: list[Path], out: Path, *, window: int | None = None, x_key: str =
                 continue
             ok = np.isfinite(y)
             ax.plot(x[ok], y[ok], color=colour, alpha=0.2, lw=0.8)
-            xs, ys = smooth(x, y, w)
+            xs, ys = smooth(x, y, w, cols.get("episodes"))
             ax.plot(xs, ys, color=colour, lw=1.8, label=label)
         for b in stage_boundaries(cols, config):
             for ax in axs.flat:

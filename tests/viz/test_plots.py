@@ -74,6 +74,8 @@ def test_smoothing_skips_missing_values():
     xs, ys = plot_training.smooth(x, y, 2)
     assert np.array_equal(xs, [0, 2, 4, 5]) and np.all(np.isfinite(ys))
     assert np.allclose(plot_training.smooth(x, y, 1)[1], [1, 3, 5, 7])
+    xs, ys = plot_training.smooth(np.arange(3.0), np.array([0.0, 10.0, 0.0]), 3, np.array([1.0, 8.0, 1.0]))
+    assert ys[1] == pytest.approx(8.0)  # weighted by episodes: (0 + 80 + 0) / 10
 
 
 def test_training_plot_refuses_a_folder_without_log(tmp_path):
