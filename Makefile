@@ -23,8 +23,8 @@ install: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-# The main job on a small default: pure PPO with the paper's settings, the `quick` preset (about 10
-# minutes on 2 cores). Leaves runs/ppo/quick/ with a checkpoint, policy.pt, progress.csv, TensorBoard
+# The main job on a small default: pure PPO with the paper's settings, the `quick` preset (6 min
+# measured on 2 cores). Leaves runs/ppo/quick/ with a checkpoint, policy.pt, progress.csv, TensorBoard
 # logs and reward.png. The paper's scale is `--preset paper` on a GPU; see README for the rest.
 train: $(STAMP)
 	$(PY) train/ppo.py --preset quick --backend $(BACKEND) --run-dir runs/ppo/quick --overwrite

@@ -110,8 +110,8 @@ class DexPourVecEnv(VectorEnv):
         self.prev_action = np.zeros((B, self.action_dim))
         self.steps = np.zeros(B, np.int64)
         self.empty_steps = np.zeros(B, np.int64)
-        self.fell = np.zeros(B, bool)  # the mug lay on the floor / left the workspace during the episode
-        self.went = np.zeros(B, bool)
+        self.fell_ever = np.zeros(B, bool)  # the mug lay on the floor / left the workspace during the episode
+        self.left_ever = np.zeros(B, bool)
         self.settle_steps = max(int(round(cfg.settle_seconds / self.ctrl_dt)), 1)
         self.mug_vel_prev = np.zeros((B, 3))
         self.bowl_xy = np.tile(np.asarray(cfg.bowl_nominal_xy, float), (B, 1))
@@ -188,8 +188,8 @@ class DexPourVecEnv(VectorEnv):
         self.prev_action[env_ids] = 0.0
         self.steps[env_ids] = 0
         self.empty_steps[env_ids] = 0
-        self.fell[env_ids] = False
-        self.went[env_ids] = False
+        self.fell_ever[env_ids] = False
+        self.left_ever[env_ids] = False
         self.mug_vel_prev[env_ids] = 0.0
         self.tracker.reset(env_ids)
         for i in env_ids:
@@ -243,8 +243,8 @@ class DexPourVecEnv(VectorEnv):
         mug_xy = np.linalg.norm(st.mug_pos[:, :2], axis=1)
         fallen = (st.mug_pos[:, 2] < 0.05) & (st.mug_axis[:, 2] < np.cos(np.radians(60.0)))
         left = mug_xy > self.cfg.workspace_radius
-        self.fell |= fallen
-        self.went |= left
+        self.fell_ever |= fallen
+        self.left_ever |= left
         empty = in_mug <= self.cfg.success_in_mug_fraction
         self.empty_steps = np.where(empty, self.empty_steps + 1, 0)
         success = (self.empty_steps >= self.settle_steps) & (in_bowl > spilled)
@@ -265,8 +265,8 @@ class DexPourVecEnv(VectorEnv):
         done = terminated | truncated
         if done.any():
             ids = np.flatnonzero(done)
-            final_info = self.tracker.episode_info(ids, success=success, fallen=self.fell.copy(), left=self.went.copy(),
-                                                   blown=blown)
+            final_info = self.tracker.episode_info(ids, success=success, fallen=self.fell_ever.copy(),
+                                                   left=self.left_ever.copy(), blown=blown)
             final_obs = np.zeros_like(obs)
             final_obs[ids] = obs[ids]
             info["final_obs"] = final_obs

@@ -84,7 +84,7 @@ def test_resume_continues_iterations_optimiser_and_normalisation(run1, tmp_path)
     assert s1.lr == pytest.approx(adapt_lr(float(r[0]["lr"]), float(r[0]["kl"])))  # the schedule's state resumed
     assert s2.lr == pytest.approx(adapt_lr(float(r[1]["lr"]), float(r[1]["kl"])))
     scores = [(round(float(x["transfer_efficiency"]), 3), round(float(x["episode_return"]), 3)) for x in r]
-    assert st2["best"]["iteration"] == 1 + int(np.argmax([s[0] * 1e9 + s[1] for s in scores]))  # best carried over
+    assert st2["best"]["iteration"] == 1 + max(range(len(scores)), key=scores.__getitem__)  # best carried over
 
 
 def test_damaged_checkpoint_and_policy_are_refused(run1, tmp_path):
