@@ -77,42 +77,10 @@ def build(mode: str, num_envs: int, particles: int):
 
 def build_robot(mode: str, num_envs: int, particles: int):
     """The full scene: robot + mug (filled) + bowl, the robot under random joint targets (new every 0.5 s)."""
-    from dexpour_ti.physics import scene
-    from dexpour_ti.physics.config import BowlGeometry, Liquid, MugGeometry, WorldConfig
-    from dexpour_ti.physics.world import World
-    from dexpour_ti.robot import constants
-    from dexpour_ti.robot.coupling import RobotInWorld
-    from dexpour_ti.robot.model import load_model
+    from dexpour_ti.robot.stress import random_target_scene
 
-    model = load_model()
-    mug = MugGeometry()
-    mug_pos = np.array(constants.MUG_NOMINAL_POSITION)
-    if mode == "fluid":
-        spacing = scene.spacing_for_count(mug, FILL, particles)
-        pts = scene.fill_cup(mug, FILL, spacing)
-        cfg = WorldConfig(num_envs=num_envs, max_particles=len(pts), liquid=Liquid.FLUID, particle_spacing=spacing,
-                          mug=mug, bowl=BowlGeometry(), max_robot_spheres=model.num_spheres)
-        mass = None
-    else:
-        pts = scene.place_spheres(mug, particles, 0.01)
-        cfg = WorldConfig(num_envs=num_envs, max_particles=particles, liquid=Liquid.PROXY, proxy_radius=0.01,
-                          mug=mug, bowl=BowlGeometry(), max_robot_spheres=model.num_spheres)
-        mass = FILL * mug.capacity * 1000.0 / particles
-    world = World(cfg)
-    world.set_bowl_position(None, (0.3, -0.4))
-    world.set_mug_pose(None, mug_pos)
-    world.set_particles(None, np.broadcast_to(scene.mug_to_world(pts, mug_pos), (num_envs, *pts.shape)), mass=mass)
-    robot = RobotInWorld(world, model)
-    robot.reset(np.broadcast_to(constants.HOME_QPOS, (num_envs, constants.DOF)).copy())
-    rng = np.random.default_rng(0)
-
-    def advance(k: int) -> None:
-        if k % 30 == 0:
-            robot.set_targets(rng.uniform(constants.POSITION_LOWER, constants.POSITION_UPPER,
-                                          size=(num_envs, constants.DOF)))
-        robot.step()
-
-    return world, len(pts), advance
+    sc = random_target_scene(num_envs, mode, particles, seed=0)
+    return sc.world, sc.particles, sc.advance
 
 
 def main() -> None:

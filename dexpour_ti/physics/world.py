@@ -171,6 +171,14 @@ class World:
         self.mug_quat[i_env] = math3d.quat_apply_rotation(self.mug_quat[i_env], inv_i @ ang)
 
     @ti.func
+    def mug_distance(self, i_env, p):
+        """Signed distance [m] of world point p to env i_env's mug solid and the outward normal (world frame)."""
+        r_in, r_out, height, bottom = self.mug_dims
+        rot = self._mug_rot(i_env)
+        d, n = sdf.cup_sdf(self._to_mug(i_env, p, rot), r_in, r_out, height, bottom)
+        return d, rot @ n
+
+    @ti.func
     def _in_box_footprint(self, p):
         """The box walls act on particles that were inside its footprint (they have no outside)."""
         return self.box_lo[0] < p[0] < self.box_hi[0] and self.box_lo[1] < p[1] < self.box_hi[1]
@@ -628,8 +636,10 @@ class World:
                         ti.atomic_add(self.count_in_bowl[i_env], 1)
 
     # ================================================================== stepping
-    def step(self, substep_callback=None) -> None:
-        """Advance every env by ctrl_dt. `substep_callback(k)` may move the robot spheres before substep k."""
+    def step(self, substep_callback=None, post_solve_callback=None) -> None:
+        """Advance every env by ctrl_dt. `substep_callback(k)` may move the robot spheres before substep k's
+        solve, `post_solve_callback(k)` after it (before the velocities): the robot answers what the
+        world's bodies could not take (a mug pinned against the floor)."""
         n_sub = self.cfg.substeps
         self._kernel_begin_step()
         for k in range(n_sub):
@@ -653,6 +663,8 @@ class World:
                     self._kernel_particle_mug()
                     self._kernel_apply_particle_impulses()
                     self._kernel_mug_statics()
+            if post_solve_callback is not None:
+                post_solve_callback(k)
             self._kernel_velocities()
             if self.fluid_mode and self.cfg.fluid.xsph_c > 0:
                 self.pbf.xsph(self.x, self.v, self.num_active, self.grid)

@@ -8,7 +8,10 @@ Per substep (from the world's substep callback, after the world's prediction):
      the articulation's own (implicit) mass matrix: the arm rests on the floor, never passes through;
   4. the spheres' new centres and, for the fingers, their effective inverse mass W = J M_f^-1 J^T
      (M_f: the finger's 4 x 4 block of the implicit system, the arm and palm acting as a heavy base:
-     W = 0) go to the world, which then solves its contacts with them.
+     W = 0) go to the world, which then solves its contacts with them;
+  5. after the world's solve, a sphere still overlapping the mug by more than 1 mm met a mug that
+     could not move away (pinned against the floor or between two links): the robot yields that
+     overlap in joint space, as for the floor (step 3), so a link cannot crush the mug into the floor.
 So a finger pushes the mug only as hard as its drive (0.5 N m per joint) allows, and the mug pushes
 back on the fingers and the arm; nothing attaches the mug to the hand.
 """
@@ -20,6 +23,10 @@ from dexpour_ti.physics.world import World
 from dexpour_ti.robot import constants
 from dexpour_ti.robot.dynamics import ArticulationDynamics, cholesky_solve
 from dexpour_ti.robot.model import RobotModel
+
+MUG_OVERLAP_TOLERANCE = 1.0e-3
+"""[m] A robot sphere's overlap with the mug the world's solve left behind beyond this is yielded by
+the robot in joint space (the mug was pinned and could not move away)."""
 
 
 @ti.data_oriented
@@ -89,52 +96,97 @@ class RobotInWorld:
                     m += (self.kin.sphere_pos[i_env, i_s] - o).cross(f)
             self.dyn.tau_ff[i_env, i_d] = self.tau_gravity[i_env, i_d] + axis.dot(m)
 
+    @ti.func
+    def _shape_distance(self, i_env, p, which: ti.template()):
+        """(d, n) of world point p to shape `which`: 0 floor, 1 the bowl's stand, 3 the mug."""
+        d, n = ti.cast(1e9, ti.f32), ti.Vector([0.0, 0.0, 1.0], ti.f32)
+        if ti.static(which == 3):
+            d, n = self.world.mug_distance(i_env, p)
+        else:
+            d, n = self.world._static_sdf(i_env, p, which)
+        return d, n
+
+    @ti.func
+    def _project_out(self, i_env, i_s, which: ti.template(), gap, h):
+        """Move sphere i_s out of shape `which` (see _shape_distance) to within `gap` [m] of touching, in
+        joint space through the implicit mass matrix (dyn.A's Cholesky factor): dq = A^-1 J_n^T dl,
+        J_n = n^T J_s. A joint the correction would push past its limit is taken out and the correction
+        solved again without it, so the arm, not a finger bent past its stop, moves the sphere; the
+        linearisation and the joints still clamped at a limit leave a rest, so the sphere is measured
+        again after each of (up to) three rounds. qd takes dq / h (position-based). Returns the rounds."""
+        D = ti.static(self.dyn.dof)
+        i_l = self.kin.sphere_link[i_s]
+        r = self.kin.sphere_radius[i_s]
+        rounds = 0
+        for _ in range(3):
+            p = self.kin.sphere_pos[i_env, i_s]
+            d, n = self._shape_distance(i_env, ti.cast(p, ti.f32), which)
+            depth = r - gap - ti.cast(d, ti.f64)
+            if depth <= 0:
+                break
+            nn = ti.cast(n, ti.f64)
+            for j in range(D):
+                self.jn[i_env, j] = 0.0
+                if self.kin.ancestor[i_l, j] == 1:
+                    jl = self.kin.dof_link[j]
+                    ax = self.kin.link_rot[i_env, jl] @ self.kin.link_axis[jl]
+                    self.jn[i_env, j] = nn.dot(ax.cross(p - self.kin.link_pos[i_env, jl]))
+            for attempt in range(3):
+                cholesky_solve(self.dyn.A, i_env, self.jn, self.work, D)
+                w = ti.cast(0.0, ti.f64)
+                for j in range(D):
+                    w += self.jn[i_env, j] * self.work[i_env, j]
+                dl = ti.cast(0.0, ti.f64)
+                if w > 1e-12:
+                    dl = depth / w
+                blocked = 0
+                if attempt < 2:
+                    for j in range(D):
+                        qn = self.dyn.q[i_env, j] + self.work[i_env, j] * dl
+                        if (qn < self.dyn.lower[j] or qn > self.dyn.upper[j]) and self.jn[i_env, j] != 0:
+                            self.jn[i_env, j] = 0.0
+                            blocked += 1
+                if blocked == 0:
+                    for j in range(D):
+                        q_new = ti.min(ti.max(self.dyn.q[i_env, j] + self.work[i_env, j] * dl, self.dyn.lower[j]),
+                                       self.dyn.upper[j])
+                        self.dyn.qd[i_env, j] += (q_new - self.dyn.q[i_env, j]) / h
+                        self.dyn.q[i_env, j] = q_new
+                    break
+            self.kin.forward_env(i_env)
+            rounds += 1
+        return rounds
+
+    @ti.func
+    def _floor_out(self, i_env, h):
+        """Project env i_env's robot spheres out of the floor and the stand, one after the other."""
+        for i_s in range(self.num_spheres):
+            if self.sphere_is_base[i_s] == 0:
+                for which in ti.static(range(2)):
+                    self._project_out(i_env, i_s, which, 0.0, h)
+
     @ti.kernel
     def _kernel_floor(self, h: ti.f64):
-        """Project robot spheres out of the floor and the stand, in joint space (serial per env)."""
-        D = ti.static(self.dyn.dof)
+        """Robot spheres out of the floor and the stand, in joint space (serial per env)."""
         for i_env in range(self.num_envs):
-            for i_s in range(self.num_spheres):
-                if self.sphere_is_base[i_s] == 0:
-                    p = self.kin.sphere_pos[i_env, i_s]
-                    r = self.kin.sphere_radius[i_s]
-                    for which in ti.static(range(2)):
-                        d, n = self.world._static_sdf(i_env, ti.cast(p, ti.f32), which)
-                        if d < r:
-                            nn = ti.cast(n, ti.f64)
-                            i_l = self.kin.sphere_link[i_s]
-                            for j in range(D):  # J_n = n^T J_s
-                                self.jn[i_env, j] = 0.0
-                                if self.kin.ancestor[i_l, j] == 1:
-                                    jl = self.kin.dof_link[j]
-                                    ax = self.kin.link_rot[i_env, jl] @ self.kin.link_axis[jl]
-                                    self.jn[i_env, j] = nn.dot(ax.cross(p - self.kin.link_pos[i_env, jl]))
-                            # x = A^-1 J_n^T with the Cholesky factor of the implicit system (dyn.A);
-                            # a joint the correction would push past its limit is taken out and the
-                            # correction solved again without it (twice at most), so the arm, not a
-                            # finger bent past its stop, lifts the sphere out of the floor
-                            for attempt in range(3):
-                                cholesky_solve(self.dyn.A, i_env, self.jn, self.work, D)
-                                w = ti.cast(0.0, ti.f64)
-                                for j in range(D):
-                                    w += self.jn[i_env, j] * self.work[i_env, j]
-                                dl = ti.cast(0.0, ti.f64)
-                                if w > 1e-12:
-                                    dl = (r - ti.cast(d, ti.f64)) / w
-                                blocked = 0
-                                if attempt < 2:
-                                    for j in range(D):
-                                        qn = self.dyn.q[i_env, j] + self.work[i_env, j] * dl
-                                        if (qn < self.dyn.lower[j] or qn > self.dyn.upper[j]) and self.jn[i_env, j] != 0:
-                                            self.jn[i_env, j] = 0.0
-                                            blocked += 1
-                                if blocked == 0:
-                                    for j in range(D):
-                                        dq = self.work[i_env, j] * dl
-                                        self.dyn.q[i_env, j] = ti.min(ti.max(self.dyn.q[i_env, j] + dq, self.dyn.lower[j]),
-                                                                      self.dyn.upper[j])
-                                        self.dyn.qd[i_env, j] += dq / h
-                                    break
+            self._floor_out(i_env, h)
+
+    @ti.kernel
+    def _kernel_guard(self, h: ti.f64, tol: ti.f64):
+        """After the world's solve: what is left of a sphere's overlap with the mug beyond `tol` [m] is
+        what the mug could not take (pinned against the floor, the stand or another sphere), so the robot
+        yields it in joint space, as it does for the floor; then the floor again (the yield may point
+        down). Serial per env; an env that moved gets its new sphere centres in the world."""
+        for i_env in range(self.num_envs):
+            if ti.static(self.world.has_mug) and self.world.blown_up[i_env] == 0:
+                hit = 0
+                for i_s in range(self.num_spheres):
+                    if self.sphere_is_base[i_s] == 0:
+                        hit += self._project_out(i_env, i_s, 3, tol, h)
+                if hit > 0:
+                    self._floor_out(i_env, h)
+                    for i_s in range(self.num_spheres):
+                        self.world.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
 
     @ti.kernel
     def _kernel_write_spheres(self, h: ti.f64):
@@ -194,12 +246,15 @@ class RobotInWorld:
         self.kin._kernel_forward()
         self._kernel_write_spheres(self.h)
 
+    def _post_solve(self, k: int) -> None:
+        self._kernel_guard(self.h, MUG_OVERLAP_TOLERANCE)
+
     def step(self) -> None:
         """One control period: gravity feed-forward at the current pose, then the world's substeps."""
         if self.gravity_compensation:  # on the device: no host round-trip per step
             self.dyn.compute_gravity()
             self.tau_gravity.copy_from(self.dyn.tau)
-        self.world.step(substep_callback=self._substep)
+        self.world.step(substep_callback=self._substep, post_solve_callback=self._post_solve)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.dyn.state()

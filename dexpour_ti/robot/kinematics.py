@@ -118,27 +118,32 @@ class BatchedKinematics:
         self.point_local.from_numpy(np.array([off for _, off in points], np_f))
 
     # ------------------------------------------------------------------ kernels
+    @ti.func
+    def forward_env(self, i_env):
+        """Link poses, sphere centres and tracked points of one env from its q (serial: parents first)."""
+        for i_l in range(self.num_links):
+            rot = self.link_origin_rot[i_l]
+            pos = self.link_origin_pos[i_l]
+            i_parent = self.link_parent[i_l]
+            if i_parent >= 0:
+                pos = self.link_rot[i_env, i_parent] @ pos + self.link_pos[i_env, i_parent]
+                rot = self.link_rot[i_env, i_parent] @ rot
+            i_dof = self.link_dof[i_l]
+            if i_dof >= 0:
+                rot = rot @ _func_axis_angle(self.link_axis[i_l], self.q[i_env, i_dof])
+            self.link_rot[i_env, i_l] = rot
+            self.link_pos[i_env, i_l] = pos
+        for i_s in range(self.num_spheres):
+            i_l = self.sphere_link[i_s]
+            self.sphere_pos[i_env, i_s] = self.link_rot[i_env, i_l] @ self.sphere_local[i_s] + self.link_pos[i_env, i_l]
+        for i_p in range(self.num_points):
+            i_l = self.point_link[i_p]
+            self.point_pos[i_env, i_p] = self.link_rot[i_env, i_l] @ self.point_local[i_p] + self.link_pos[i_env, i_l]
+
     @ti.kernel
     def _kernel_forward(self):
         for i_env in range(self.num_envs):
-            for i_l in range(self.num_links):  # serial: parents come first
-                rot = self.link_origin_rot[i_l]
-                pos = self.link_origin_pos[i_l]
-                i_parent = self.link_parent[i_l]
-                if i_parent >= 0:
-                    pos = self.link_rot[i_env, i_parent] @ pos + self.link_pos[i_env, i_parent]
-                    rot = self.link_rot[i_env, i_parent] @ rot
-                i_dof = self.link_dof[i_l]
-                if i_dof >= 0:
-                    rot = rot @ _func_axis_angle(self.link_axis[i_l], self.q[i_env, i_dof])
-                self.link_rot[i_env, i_l] = rot
-                self.link_pos[i_env, i_l] = pos
-        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
-            i_l = self.sphere_link[i_s]
-            self.sphere_pos[i_env, i_s] = self.link_rot[i_env, i_l] @ self.sphere_local[i_s] + self.link_pos[i_env, i_l]
-        for i_env, i_p in ti.ndrange(self.num_envs, self.num_points):
-            i_l = self.point_link[i_p]
-            self.point_pos[i_env, i_p] = self.link_rot[i_env, i_l] @ self.point_local[i_p] + self.link_pos[i_env, i_l]
+            self.forward_env(i_env)
 
     @ti.kernel
     def _kernel_jacobian(self):

@@ -1,0 +1,69 @@
+"""Robustness of the full scene under uniformly random joint targets (issue 4's large case).
+
+    python bench/robustness.py --num-envs 64 --steps 2000 --seed 5 [--liquid proxy] [--json OUT]
+
+Every `--check-every` control steps: NaN in the joint state, envs flagged as blown up, and the
+deepest robot sphere in the floor and in the mug's solid (exact distances, dexpour_ti.robot.stress).
+Prints one JSON object: num_envs, steps, seed, liquid, particles, worst_floor_mm, worst_mug_mm,
+envs_over_2mm (envs that had a sphere deeper than 2 mm in the floor or the mug at a check), nan,
+blown_up_envs, wall_seconds, env_steps_per_s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _emit import emit  # noqa: E402
+
+from dexpour_ti import backend  # noqa: E402
+
+LIMIT_M = 0.002
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--num-envs", type=int, default=64)
+    parser.add_argument("--steps", type=int, default=2000, help="control steps (1/60 s each)")
+    parser.add_argument("--seed", type=int, default=5)
+    parser.add_argument("--liquid", choices=("proxy", "fluid"), default="proxy")
+    parser.add_argument("--particles", type=int, default=32)
+    parser.add_argument("--check-every", type=int, default=5)
+    parser.add_argument("--backend", default="taichi-cpu", choices=backend.BACKENDS)
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    backend.init_backend(args.backend)
+    from dexpour_ti.robot.stress import random_target_scene, sphere_depths
+
+    sc = random_target_scene(args.num_envs, args.liquid, args.particles, seed=args.seed)
+    worst_floor = worst_mug = -np.inf
+    over = np.zeros(args.num_envs, bool)
+    nan = False
+    t0 = time.perf_counter()
+    for k in tqdm(range(args.steps), desc="random targets", unit="step", mininterval=5.0):
+        sc.advance(k)
+        if k % args.check_every == 0 or k == args.steps - 1:
+            q, qd = sc.robot.state()
+            nan |= not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))
+            floor, mug = sphere_depths(sc.robot)
+            worst_floor, worst_mug = max(worst_floor, float(floor.max())), max(worst_mug, float(mug.max()))
+            over |= (floor.max(axis=1) > LIMIT_M) | (mug.max(axis=1) > LIMIT_M)
+    wall = time.perf_counter() - t0
+    emit({
+        "num_envs": args.num_envs, "steps": args.steps, "seed": args.seed, "liquid": args.liquid,
+        "particles": sc.particles, "worst_floor_mm": round(worst_floor * 1e3, 3),
+        "worst_mug_mm": round(worst_mug * 1e3, 3), "envs_over_2mm": int(over.sum()), "nan": bool(nan),
+        "blown_up_envs": int(sc.world.blown_up_envs().sum()), "wall_seconds": round(wall, 1),
+        "env_steps_per_s": round(args.num_envs * args.steps / wall, 1),
+    }, args.json)
+
+
+if __name__ == "__main__":
+    main()

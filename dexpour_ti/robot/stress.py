@@ -1,0 +1,97 @@
+"""The full scene under uniformly random joint targets: the stress case of the articulation and its
+contacts (robot + mug filled to 70 % + bowl), shared by the robustness test and the benchmarks.
+
+`sphere_depths` measures, outside the solver and from exact distances in numpy, how deep each robot
+collision sphere is in the floor and in the mug's solid (wall or bottom): the figure the solver's
+own contact handling must keep small.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dexpour_ti.physics import scene
+from dexpour_ti.physics.config import BowlGeometry, Liquid, MugGeometry, WorldConfig
+from dexpour_ti.physics.world import World
+from dexpour_ti.robot import constants
+from dexpour_ti.robot.coupling import RobotInWorld
+from dexpour_ti.robot.model import RobotModel, load_model
+
+FILL = 0.7
+TARGET_PERIOD_STEPS = 30
+"""A new random target every 30 control steps (0.5 s at 60 Hz)."""
+BOWL_XY = (0.3, -0.4)
+
+
+@dataclass
+class RandomTargetScene:
+    """The world, the robot in it, and the generator of its random joint targets."""
+
+    world: World
+    robot: RobotInWorld
+    model: RobotModel
+    particles: int
+    rng: np.random.Generator
+
+    def advance(self, k: int) -> None:
+        """Control step k: a fresh uniformly random target in the joint limits every TARGET_PERIOD_STEPS."""
+        if k % TARGET_PERIOD_STEPS == 0:
+            self.robot.set_targets(self.rng.uniform(constants.POSITION_LOWER, constants.POSITION_UPPER,
+                                                    size=(self.world.num_envs, constants.DOF)))
+        self.robot.step()
+
+
+def random_target_scene(num_envs: int, liquid: str = "proxy", particles: int = 32, seed: int = 0) -> RandomTargetScene:
+    """Robot at home, mug (filled to 70 % with `particles` proxy spheres or ~`particles` fluid particles)
+    standing at its nominal place, bowl aside."""
+    if liquid not in ("proxy", "fluid"):
+        raise ValueError(f"unknown liquid {liquid!r}; choose proxy or fluid")
+    model = load_model()
+    mug = MugGeometry()
+    mug_pos = np.array(constants.MUG_NOMINAL_POSITION)
+    if liquid == "fluid":
+        spacing = scene.spacing_for_count(mug, FILL, particles)
+        pts = scene.fill_cup(mug, FILL, spacing)
+        cfg = WorldConfig(num_envs=num_envs, max_particles=len(pts), liquid=Liquid.FLUID, particle_spacing=spacing,
+                          mug=mug, bowl=BowlGeometry(), max_robot_spheres=model.num_spheres)
+        mass = None
+    else:
+        if not 1 <= particles <= 32:
+            raise ValueError(f"proxy mode takes 1 to 32 spheres, got {particles}")
+        pts = scene.place_spheres(mug, particles, 0.01)
+        cfg = WorldConfig(num_envs=num_envs, max_particles=particles, liquid=Liquid.PROXY, proxy_radius=0.01,
+                          mug=mug, bowl=BowlGeometry(), max_robot_spheres=model.num_spheres)
+        mass = FILL * mug.capacity * 1000.0 / particles  # the liquid's mass shared by the spheres
+    world = World(cfg)
+    world.set_bowl_position(None, BOWL_XY)
+    world.set_mug_pose(None, mug_pos)
+    world.set_particles(None, np.broadcast_to(scene.mug_to_world(pts, mug_pos), (num_envs, *pts.shape)), mass=mass)
+    robot = RobotInWorld(world, model)
+    robot.reset(np.broadcast_to(constants.HOME_QPOS, (num_envs, constants.DOF)).copy())
+    return RandomTargetScene(world, robot, model, len(pts), np.random.default_rng(seed))
+
+
+def _box2(px, pz, cx, cz, ex, ez):
+    """2D box SDF in the (radial, axial) half-plane."""
+    qx, qz = np.abs(px - cx) - ex, np.abs(pz - cz) - ez
+    return np.hypot(np.maximum(qx, 0), np.maximum(qz, 0)) + np.minimum(np.maximum(qx, qz), 0)
+
+
+def sphere_depths(robot: RobotInWorld) -> tuple[np.ndarray, np.ndarray]:
+    """How deep [m] each robot sphere is in the floor and in the mug's solid, (num_envs, spheres) each;
+    negative: clear. The base (bolted to the floor) is left out of the floor figure."""
+    world, model = robot.world, robot.model
+    centres = robot.kin.sphere_positions()
+    floor = model.sphere_radius[None] - centres[:, :, 2]
+    floor[:, model.sphere_link == model.link_index("panda_link0")] = -np.inf
+    mug = world.cfg.mug
+    pos, quat = world.mug_pose()
+    rot = np.stack([scene.quat_to_matrix(q) for q in quat])
+    local = np.einsum("bsi,bij->bsj", centres - pos[:, None], rot)
+    rho, z = np.hypot(local[..., 0], local[..., 1]), local[..., 2]
+    wall = _box2(rho, z, (mug.inner_radius + mug.outer_radius) / 2, mug.height / 2, mug.wall_thickness / 2,
+                 mug.height / 2)
+    bottom = _box2(rho, z, 0.0, mug.bottom_thickness / 2, mug.outer_radius, mug.bottom_thickness / 2)
+    return floor, model.sphere_radius[None] - np.minimum(wall, bottom)
