@@ -97,17 +97,18 @@ class RobotInWorld:
             self.dyn.tau_ff[i_env, i_d] = self.tau_gravity[i_env, i_d] + axis.dot(m)
 
     @ti.func
-    def _shape_distance(self, i_env, p, which: ti.template()):
-        """(d, n) of world point p to shape `which`: 0 floor, 1 the bowl's stand, 3 the mug."""
-        d, n = ti.cast(1e9, ti.f32), ti.Vector([0.0, 0.0, 1.0], ti.f32)
-        if ti.static(which == 3):
+    def _shape_distance(self, i_env, p, which):
+        """(d, n) of world point p to shape `which`: 0 floor, 1 the bowl's stand, 2 the mug. A runtime
+        switch, not a template: each caller inlines the projection once (Taichi's compile time)."""
+        d, n = self.world._static_sdf(i_env, p, 0)
+        if which == 1:
+            d, n = self.world._static_sdf(i_env, p, 1)
+        elif which == 2:
             d, n = self.world.mug_distance(i_env, p)
-        else:
-            d, n = self.world._static_sdf(i_env, p, which)
         return d, n
 
     @ti.func
-    def _project_out(self, i_env, i_s, which: ti.template(), gap, h):
+    def _project_out(self, i_env, i_s, which, gap, h):
         """Move sphere i_s out of shape `which` (see _shape_distance) to within `gap` [m] of touching, in
         joint space through the implicit mass matrix (dyn.A's Cholesky factor): dq = A^-1 J_n^T dl,
         J_n = n^T J_s. A joint the correction would push past its limit is taken out and the correction
@@ -157,34 +158,29 @@ class RobotInWorld:
             rounds += 1
         return rounds
 
-    @ti.func
-    def _floor_out(self, i_env, h):
-        """Project env i_env's robot spheres out of the floor and the stand, one after the other."""
-        for i_s in range(self.num_spheres):
-            if self.sphere_is_base[i_s] == 0:
-                for which in ti.static(range(2)):
-                    self._project_out(i_env, i_s, which, 0.0, h)
-
     @ti.kernel
     def _kernel_floor(self, h: ti.f64):
         """Robot spheres out of the floor and the stand, in joint space (serial per env)."""
         for i_env in range(self.num_envs):
-            self._floor_out(i_env, h)
+            for i_s, which in ti.ndrange(self.num_spheres, 2):
+                if self.sphere_is_base[i_s] == 0:
+                    self._project_out(i_env, i_s, which, 0.0, h)
 
     @ti.kernel
     def _kernel_guard(self, h: ti.f64, tol: ti.f64):
         """After the world's solve: what is left of a sphere's overlap with the mug beyond `tol` [m] is
         what the mug could not take (pinned against the floor, the stand or another sphere), so the robot
-        yields it in joint space, as it does for the floor; then the floor again (the yield may point
-        down). Serial per env; an env that moved gets its new sphere centres in the world."""
+        yields it in joint space, as it does for the floor; then the floor and the stand again (the yield
+        may point down). Serial per env; an env that moved gets its new sphere centres in the world."""
         for i_env in range(self.num_envs):
             if ti.static(self.world.has_mug) and self.world.blown_up[i_env] == 0:
                 hit = 0
-                for i_s in range(self.num_spheres):
-                    if self.sphere_is_base[i_s] == 0:
-                        hit += self._project_out(i_env, i_s, 3, tol, h)
+                # pass 0: the mug (shape 2); pass 1, only if the robot moved: floor (0) and stand (1)
+                for k, i_s in ti.ndrange(3, self.num_spheres):
+                    which = 2 if k == 0 else k - 1
+                    if self.sphere_is_base[i_s] == 0 and (k == 0 or hit > 0):
+                        hit += self._project_out(i_env, i_s, which, tol if k == 0 else 0.0, h)
                 if hit > 0:
-                    self._floor_out(i_env, h)
                     for i_s in range(self.num_spheres):
                         self.world.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
 
