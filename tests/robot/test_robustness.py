@@ -5,7 +5,9 @@ than 2 mm in the floor or in the mug's solid. (The issue's figure is 64 envs x 2
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
+from dexpour_ti.robot import constants, ik
 from dexpour_ti.robot.stress import random_target_scene, sphere_depths
 
 NUM_ENVS, STEPS = 16, 300
@@ -45,10 +47,6 @@ def test_a_mug_that_cannot_move_stops_the_hand():
     """The palm (kinematic spheres, W = 0) driven 8 cm down into a mug that cannot move (kinematic:
     as pinned as a mug pressed into the floor) stops on its rim: the world alone cannot separate two
     immovable bodies (25 mm through without the coupling's post-solve yield), the robot must yield."""
-    import pinocchio as pin
-
-    from dexpour_ti.robot import constants, ik
-
     sc = random_target_scene(1, "proxy", 1, seed=0)
     x0 = 0.55
     sc.world.set_mug_pose(None, (x0, 0.0, 0.0), kinematic=True)
