@@ -160,7 +160,7 @@ class PBFSolver:
                 self.lam[i_env, i_p] = -c / (sum_sq + grad_i.norm_sqr() + self.eps)
 
     @ti.kernel
-    def _kernel_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template()):
+    def _kernel_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template(), apply: ti.template()):
         h, m, rho0 = self.h, self.mass, self.rho0
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
@@ -181,9 +181,10 @@ class PBFSolver:
                 self.dx[i_env, i_p] = scale * d
                 # the mug's share: the world hands the reaction of this push to the mug (two-way)
                 self.dx_mug[i_env, i_p] = scale * li * self.boundary_grad_mug[i_env, i_p]
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < num_active[i_env]:
-                x[i_env, i_p] += self.dx[i_env, i_p]
+        if ti.static(apply):
+            for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+                if i_p < num_active[i_env]:
+                    x[i_env, i_p] += self.dx[i_env, i_p]
 
     @ti.func
     def wall(self, d, n):
@@ -198,10 +199,11 @@ class PBFSolver:
             g = ((1 - f) * self.grad_table[k] + f * self.grad_table[k + 1]) * n
         return rho, g
 
-    def solve_density(self, x, num_active, grid) -> None:
-        """One Jacobi iteration of the density constraint on positions x (in place)."""
+    def solve_density(self, x, num_active, grid, *, apply: bool = True) -> None:
+        """One Jacobi iteration of the density constraint on positions x (in place; with apply=False
+        the correction is left in `dx` for the caller to add, fused with its own per-particle work)."""
         self._kernel_lambda(x, num_active, grid)
-        self._kernel_delta(x, num_active, grid)
+        self._kernel_delta(x, num_active, grid, apply)
 
     @ti.kernel
     def xsph(self, x: ti.template(), v: ti.template(), num_active: ti.template(), grid: ti.template()):

@@ -42,8 +42,9 @@ class ProxySphereSolver:
 
     @ti.kernel
     def solve_contacts(self, x: ti.template(), x_prev: ti.template(), num_active: ti.template(),
-                       grid: ti.template()):
-        """One Jacobi iteration of sphere-sphere contact and friction (positions x, in place)."""
+                       grid: ti.template(), apply: ti.template()):
+        """One Jacobi iteration of sphere-sphere contact and friction (positions x, in place; with
+        apply=False the correction is left in `dx` for the caller to add)."""
         d0 = 2.0 * self.radius
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
@@ -63,6 +64,7 @@ class ProxySphereSolver:
                 if count > 0:
                     acc *= ti.min(1.0, self.omega / count)
                 self.dx[i_env, i_p] = acc
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < num_active[i_env]:
-                x[i_env, i_p] += self.dx[i_env, i_p]
+        if ti.static(apply):
+            for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+                if i_p < num_active[i_env]:
+                    x[i_env, i_p] += self.dx[i_env, i_p]

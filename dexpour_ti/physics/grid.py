@@ -7,9 +7,17 @@ them, come out in the same order on every run: the simulation is deterministic o
 A hash collision brings foreign cells' particles into a slot; they are rejected by comparing cells.
 When a particle has more than `max_neighbours` neighbours, the extra ones are counted in
 `overflow[env]` (and reported by the world) rather than silently dropped.
+
+Up to BRUTE_FORCE_MAX particles per env (the proxy spheres, the coarsest fluids) the lists come from
+testing every pair instead: parallel over envs x particles with no serial sort, and cheaper than
+hashing at that size; the lists are then in particle order.
 """
 
 import taichi as ti
+
+
+BRUTE_FORCE_MAX = 96
+"""Capacities up to this use the all-pairs search."""
 
 
 def _next_pow2(n: int) -> int:
@@ -49,6 +57,7 @@ class NeighbourGrid:
         self.capacity = max(capacity, 1)
         self.cell_size = cell_size
         self.max_neighbours = max_neighbours
+        self.brute_force = self.capacity <= BRUTE_FORCE_MAX
         self.table_size = _next_pow2(max(2 * self.capacity, 64))
         self.slot_count = ti.field(ti.i32, shape=(num_envs, self.table_size))
         self.slot_start = ti.field(ti.i32, shape=(num_envs, self.table_size))
@@ -62,9 +71,38 @@ class NeighbourGrid:
         self.neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity, max_neighbours))
         self.overflow = ti.field(ti.i32, shape=num_envs)
 
-    @ti.kernel
-    def build(self, x: ti.template(), num_active: ti.template()):
+    def build(self, x, num_active) -> None:
         """Neighbour lists of the positions x[env, i], i < num_active[env]."""
+        if self.brute_force:
+            self._kernel_build_all_pairs(x, num_active)
+        else:
+            self._kernel_build_hashed(x, num_active)
+
+    @ti.kernel
+    def _kernel_build_all_pairs(self, x: ti.template(), num_active: ti.template()):
+        """Every pair closer than the cell size, in particle order (small capacities)."""
+        r2 = self.cell_size * self.cell_size
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p == 0:
+                self.overflow[i_env] = 0
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < num_active[i_env]:
+                count = 0
+                dropped = 0
+                xi = x[i_env, i_p]
+                for j in range(num_active[i_env]):
+                    if j != i_p and (x[i_env, j] - xi).norm_sqr() < r2:
+                        if count < self.max_neighbours:
+                            self.neighbours[i_env, i_p, count] = j
+                            count += 1
+                        else:
+                            dropped += 1
+                self.num_neighbours[i_env, i_p] = count
+                if dropped > 0:
+                    ti.atomic_add(self.overflow[i_env], dropped)
+
+    @ti.kernel
+    def _kernel_build_hashed(self, x: ti.template(), num_active: ti.template()):
         inv = 1.0 / self.cell_size
         mask = self.table_size - 1
         for i_env in range(self.num_envs):

@@ -56,6 +56,12 @@ class World:
         else:
             self.mug_mass, self.mug_inv_inertia, self.mug_com_height = 1.0, (1.0, 1.0, 1.0), 0.0
             self.mug_dims = (0.01, 0.02, 0.02, 0.005)
+        r_out_, h_ = self.mug_dims[1], self.mug_dims[2]
+        # radius of the sphere about the mug's COM that holds the whole mug: the broad phases' bound
+        self.mug_bound = math.hypot(r_out_, max(self.mug_com_height, h_ - self.mug_com_height))
+        # how far anything in a healthy env moves within a substep (faster is flagged as blown up),
+        # plus a contact's reach: what the once-per-substep broad phases add to their bounds
+        self.broad_margin = cfg.max_speed * cfg.dt + 0.005
         self.mug_com = ti.Vector.field(3, float, shape=B)
         self.mug_com_prev = ti.Vector.field(3, float, shape=B)
         self.mug_quat = ti.Vector.field(4, float, shape=B)
@@ -109,8 +115,11 @@ class World:
         # where this substep's mug impulses will move the sphere (W P): the articulation realises it in
         # the next substep; the iterations see it now, so the sphere's share is not corrected twice
         self.rs_pending = ti.Vector.field(3, float, shape=(B, S))
-        self.rs_near = ti.field(ti.i32, shape=(B, S))  # spheres near the particles (broad phase)
+        # broad phases, once per substep: the spheres that can reach the particles, and the mug
+        self.rs_near = ti.field(ti.i32, shape=(B, S))
         self.rs_near_count = ti.field(ti.i32, shape=B)
+        self.rs_mug_near = ti.field(ti.i32, shape=(B, S))
+        self.rs_mug_near_count = ti.field(ti.i32, shape=B)
         self.p_rs_index = ti.field(ti.i32, shape=(B, N))
         self.p_rs_imp = ti.Vector.field(3, float, shape=(B, N))
         # health and accounting
@@ -257,42 +266,70 @@ class World:
                         self.mug_quat[i_env] = math3d.quat_integrate(self.mug_quat[i_env], w, h)
 
     @ti.kernel
-    def _kernel_clear_substep_impulses(self):
-        """After the articulation has read last substep's sphere impulses."""
+    def _kernel_begin_substep(self):
+        """After the articulation has read last substep's sphere impulses and placed its spheres: clear
+        the substep's records and list, per env, the spheres that can reach the particles' bounding box
+        or the mug's bounding sphere within this substep (the iterations test only those)."""
+        r = self.radius
+        margin = self.broad_margin
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
             self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_normal_sub[i_env, i_s] = 0.0
             self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_mug_lin[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_mug_ang[i_env, i_s] = ti.Vector.zero(float, 3)
+        for i_env in range(self.num_envs):
+            lo = ti.Vector([1e9, 1e9, 1e9])
+            hi = ti.Vector([-1e9, -1e9, -1e9])
+            for i_p in range(self.num_active[i_env]):
+                lo = ti.min(lo, self.x[i_env, i_p])
+                hi = ti.max(hi, self.x[i_env, i_p])
+            lo -= r + margin
+            hi += r + margin
+            n = 0
+            n_mug = 0
+            for i_s in range(self.num_robot_spheres):
+                rs = self.rs_radius[i_env, i_s]
+                p = self.rs_pos[i_env, i_s]
+                if rs > 0 and (p > lo - rs).all() and (p < hi + rs).all():
+                    self.rs_near[i_env, n] = i_s
+                    n += 1
+                if ti.static(self.has_mug):
+                    if rs > 0 and (p - self.mug_com[i_env]).norm() < self.mug_bound + rs + margin:
+                        self.rs_mug_near[i_env, n_mug] = i_s
+                        n_mug += 1
+                    else:
+                        self.rs_anchored[i_env, i_s] = 0  # out of reach: no contact persists
+            self.rs_near_count[i_env] = n
+            self.rs_mug_near_count[i_env] = n_mug
 
-    @ti.kernel
-    def _kernel_particle_statics(self):
-        """Particles vs floor, box walls, bowl stand and bowl (static, full correction to the particle)."""
+    @ti.func
+    def _func_particle_statics(self, i_env, i_p):
+        """Particle i_p vs floor, box walls, bowl stand and bowl (static, full correction to the particle)."""
         r = self.radius
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < self.num_active[i_env]:
-                for which in ti.static(range(3)):
-                    xi = self.x[i_env, i_p]
-                    d, n = self._static_sdf(i_env, xi, which)
-                    if ti.static(which == 2 and self.has_bowl):
-                        if self.side_bowl[i_env, i_p] == 1:
-                            b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
-                            q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
-                            d, n = sdf.cup_cavity_sdf(q, b_in, b_out,
-                                                      b_h, b_t)
-                    if d < r:
-                        xi += (r - d) * n
-                        dp = xi - self.x_prev[i_env, i_p]
-                        xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
-                        self.x[i_env, i_p] = xi
-                if ti.static(self.has_box):
-                    xi = self.x[i_env, i_p]
-                    if xi[2] < self.box_height and self._in_box_footprint(self.x_prev[i_env, i_p]):
-                        d, n = sdf.box_interior_sdf(xi, ti.Vector(self.box_lo), ti.Vector(self.box_hi))
-                        if d < r:
-                            xi += (r - d) * n
-                            dp = xi - self.x_prev[i_env, i_p]
-                            xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
-                            self.x[i_env, i_p] = xi
+        for which in ti.static(range(3)):
+            xi = self.x[i_env, i_p]
+            d, n = self._static_sdf(i_env, xi, which)
+            if ti.static(which == 2 and self.has_bowl):
+                if self.side_bowl[i_env, i_p] == 1:
+                    b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
+                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+                    d, n = sdf.cup_cavity_sdf(q, b_in, b_out,
+                                              b_h, b_t)
+            if d < r:
+                xi += (r - d) * n
+                dp = xi - self.x_prev[i_env, i_p]
+                xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
+                self.x[i_env, i_p] = xi
+        if ti.static(self.has_box):
+            xi = self.x[i_env, i_p]
+            if xi[2] < self.box_height and self._in_box_footprint(self.x_prev[i_env, i_p]):
+                d, n = sdf.box_interior_sdf(xi, ti.Vector(self.box_lo), ti.Vector(self.box_hi))
+                if d < r:
+                    xi += (r - d) * n
+                    dp = xi - self.x_prev[i_env, i_p]
+                    xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
+                    self.x[i_env, i_p] = xi
 
     @ti.kernel
     def _kernel_boundary_density(self):
@@ -350,110 +387,126 @@ class World:
                 self.pbf.boundary_rho[i_env, i_p] = rho
                 self.pbf.boundary_grad[i_env, i_p] = grad
 
-    @ti.kernel
-    def _kernel_particle_mug(self):
-        """Particles vs the mug, two-way: the particle moves now, its impulse on the mug is stored."""
+    @ti.func
+    def _func_particle_mug(self, i_env, i_p):
+        """Particle i_p vs the mug, two-way: the particle moves now, its impulse on the mug is stored."""
         r = self.radius
         r_in, r_out, height, bottom = self.mug_dims
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+        lin = ti.Vector.zero(float, 3)
+        ang = ti.Vector.zero(float, 3)
+        rot = self._mug_rot(i_env)
+        xi = self.x[i_env, i_p]
+        if ti.static(self.fluid_mode):  # reaction of the mug walls' share of the PBF pressure
+            lin = -self.particle_mass[i_env] * self.pbf.dx_mug[i_env, i_p]
+            ang = (xi - self.mug_com[i_env]).cross(lin)
+        local = self._to_mug(i_env, xi, rot)
+        d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
+        if self.side_mug[i_env, i_p] == 1:
+            d, n = sdf.cup_cavity_sdf(local, r_in, r_out, height, bottom)
+        if d < r:
+            nw = rot @ n
+            pc = xi - d * nw
+            arm = pc - self.mug_com[i_env]
+            inv_i = self._mug_inv_inertia_world(rot)
+            w_p = 1.0 / self.particle_mass[i_env]
+            w_m = self._mug_w(i_env, arm, nw, inv_i)
+            dlam = (r - d) / (w_p + w_m)
+            dp = (xi - self.x_prev[i_env, i_p]) - (pc - self._mug_point_prev(i_env, pc, rot))
+            corr = positional_friction(dp, nw, r - d, self.mu_p_s, self.mu_p_k)
+            imp = dlam * nw + corr / (w_p + w_m)
+            self.x[i_env, i_p] = xi + w_p * imp
+            lin += -imp
+            ang += arm.cross(-imp)
+        self.p_imp_lin[i_env, i_p] = lin
+        self.p_imp_ang[i_env, i_p] = ang
+
+    @ti.kernel
+    def _kernel_mug_pass(self):
+        """Serial per env, in a fixed order: the particles' impulses on the robot spheres summed; then
+        (with a mug) the particles' and the robot's impulses on the mug summed and applied, and the mug
+        vs the static shapes."""
+        for i_env in range(self.num_envs):
+            if ti.static(self.cfg.max_robot_spheres > 0):
+                for i_p in range(self.num_active[i_env]):
+                    i_s = self.p_rs_index[i_env, i_p]
+                    if i_s >= 0:
+                        self.rs_imp[i_env, i_s] += self.p_rs_imp[i_env, i_p]
+                        self.rs_imp_sub[i_env, i_s] += self.p_rs_imp[i_env, i_p]
+            if ti.static(self.has_mug):
+                self._func_apply_particle_impulses(i_env)
+                self._func_mug_statics(i_env)
+
+    @ti.func
+    def _func_apply_particle_impulses(self, i_env):
+        """Sum the particles' and robot spheres' impulses on the mug (fixed order) and apply them."""
+        if self.mug_kinematic[i_env] == 0:
             lin = ti.Vector.zero(float, 3)
             ang = ti.Vector.zero(float, 3)
-            if i_p < self.num_active[i_env]:
-                rot = self._mug_rot(i_env)
-                xi = self.x[i_env, i_p]
-                if ti.static(self.fluid_mode):  # reaction of the mug walls' share of the PBF pressure
-                    lin = -self.particle_mass[i_env] * self.pbf.dx_mug[i_env, i_p]
-                    ang = (xi - self.mug_com[i_env]).cross(lin)
-                local = self._to_mug(i_env, xi, rot)
-                d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
-                if self.side_mug[i_env, i_p] == 1:
-                    d, n = sdf.cup_cavity_sdf(local, r_in, r_out, height, bottom)
-                if d < r:
-                    nw = rot @ n
-                    pc = xi - d * nw
-                    arm = pc - self.mug_com[i_env]
-                    inv_i = self._mug_inv_inertia_world(rot)
-                    w_p = 1.0 / self.particle_mass[i_env]
-                    w_m = self._mug_w(i_env, arm, nw, inv_i)
-                    dlam = (r - d) / (w_p + w_m)
-                    dp = (xi - self.x_prev[i_env, i_p]) - (pc - self._mug_point_prev(i_env, pc, rot))
-                    corr = positional_friction(dp, nw, r - d, self.mu_p_s, self.mu_p_k)
-                    imp = dlam * nw + corr / (w_p + w_m)
-                    self.x[i_env, i_p] = xi + w_p * imp
-                    lin += -imp
-                    ang += arm.cross(-imp)
-            self.p_imp_lin[i_env, i_p] = lin
-            self.p_imp_ang[i_env, i_p] = ang
+            for i_p in range(self.num_active[i_env]):
+                lin += self.p_imp_lin[i_env, i_p]
+                ang += self.p_imp_ang[i_env, i_p]
+            for k in range(self.rs_mug_near_count[i_env]):
+                i_s = self.rs_mug_near[i_env, k]
+                lin += self.rs_mug_lin[i_env, i_s]
+                ang += self.rs_mug_ang[i_env, i_s]
+            inv_i = self._mug_inv_inertia_world(self._mug_rot(i_env))
+            self._apply_mug_impulse(i_env, lin, ang, inv_i)
 
-    @ti.kernel
-    def _kernel_apply_particle_impulses(self):
-        """Serial per env (fixed order): sum the particles' impulses and apply them to the mug."""
-        for i_env in range(self.num_envs):
-            if self.mug_kinematic[i_env] == 0:
-                lin = ti.Vector.zero(float, 3)
-                ang = ti.Vector.zero(float, 3)
-                for i_p in range(self.num_active[i_env]):
-                    lin += self.p_imp_lin[i_env, i_p]
-                    ang += self.p_imp_ang[i_env, i_p]
-                for i_s in range(self.num_robot_spheres):
-                    lin += self.rs_mug_lin[i_env, i_s]
-                    ang += self.rs_mug_ang[i_env, i_s]
-                inv_i = self._mug_inv_inertia_world(self._mug_rot(i_env))
-                self._apply_mug_impulse(i_env, lin, ang, inv_i)
-
-    @ti.kernel
-    def _kernel_mug_statics(self):
-        """Mug rim points vs floor, stand and bowl, serial per env.
+    @ti.func
+    def _func_mug_statics(self, i_env):
+        """Mug rim points vs floor, stand and bowl (one env, serial).
 
         Normal: Jacobi over the penetrating points, averaged. Friction: one patch per static shape, at the
         impulse-weighted centroid of its contacts, against the patch's total normal impulse, so that
         the Coulomb cone holds for the body as a whole however many points touch.
         """
         mu_s, mu_k = self.cfg.static_friction, self.cfg.dynamic_friction
-        for i_env in range(self.num_envs):
-            if self.mug_kinematic[i_env] == 0 and self.blown_up[i_env] == 0:
-                for which in ti.static(range(3)):
-                    lam = 0.0
-                    centroid = ti.Vector.zero(float, 3)
-                    n_sum = ti.Vector.zero(float, 3)
-                    lin = ti.Vector.zero(float, 3)
-                    ang = ti.Vector.zero(float, 3)
-                    count = 0
+        if self.mug_kinematic[i_env] == 0 and self.blown_up[i_env] == 0:
+            for which in ti.static(range(3)):
+                lam = 0.0
+                centroid = ti.Vector.zero(float, 3)
+                n_sum = ti.Vector.zero(float, 3)
+                lin = ti.Vector.zero(float, 3)
+                ang = ti.Vector.zero(float, 3)
+                count = 0
+                rot = self._mug_rot(i_env)
+                inv_i = self._mug_inv_inertia_world(rot)
+                # broad phase: the shape's distance from the COM bounds every rim point's (exact SDFs)
+                d_com, _ = self._static_sdf(i_env, self.mug_com[i_env], which)
+                num_points = self.num_mug_points if d_com < self.mug_bound else 0
+                for k in range(num_points):
+                    arm = rot @ self.mug_points[k]
+                    p = self.mug_com[i_env] + arm
+                    d, n = self._static_sdf(i_env, p, which)
+                    if d < 0:
+                        dl = -d / self._mug_w(i_env, arm, n, inv_i)
+                        lin += dl * n
+                        ang += arm.cross(dl * n)
+                        lam += dl
+                        centroid += dl * p
+                        n_sum += dl * n
+                        count += 1
+                lam_sum = lam
+                if count > 0:  # Jacobi, averaged: symmetric in the points (no drift from sweep order)
+                    lam /= count
+                    self._apply_mug_impulse(i_env, lin / count, ang / count, inv_i)
+                    self.mug_static_imp[i_env] += lin / count
+                if lam > 0:
                     rot = self._mug_rot(i_env)
                     inv_i = self._mug_inv_inertia_world(rot)
-                    for k in range(self.num_mug_points):
-                        arm = rot @ self.mug_points[k]
-                        p = self.mug_com[i_env] + arm
-                        d, n = self._static_sdf(i_env, p, which)
-                        if d < 0:
-                            dl = -d / self._mug_w(i_env, arm, n, inv_i)
-                            lin += dl * n
-                            ang += arm.cross(dl * n)
-                            lam += dl
-                            centroid += dl * p
-                            n_sum += dl * n
-                            count += 1
-                    lam_sum = lam
-                    if count > 0:  # Jacobi, averaged: symmetric in the points (no drift from sweep order)
-                        lam /= count
-                        self._apply_mug_impulse(i_env, lin / count, ang / count, inv_i)
-                        self.mug_static_imp[i_env] += lin / count
-                    if lam > 0:
-                        rot = self._mug_rot(i_env)
-                        inv_i = self._mug_inv_inertia_world(rot)
-                        c = centroid / lam_sum
-                        n = n_sum.normalized()
-                        dp = c - self._mug_point_prev(i_env, c, rot)
-                        dpt = dp - dp.dot(n) * n
-                        t = dpt.norm()
-                        if t > 1e-12:
-                            tdir = dpt / t
-                            arm = c - self.mug_com[i_env]
-                            need = t / self._mug_w(i_env, arm, tdir, inv_i)  # impulse that cancels the slip
-                            mag = need if need <= mu_s * lam else ti.min(mu_k * lam, need)
-                            imp = -mag * tdir
-                            self._apply_mug_impulse(i_env, imp, arm.cross(imp), inv_i)
-                            self.mug_static_imp[i_env] += imp
+                    c = centroid / lam_sum
+                    n = n_sum.normalized()
+                    dp = c - self._mug_point_prev(i_env, c, rot)
+                    dpt = dp - dp.dot(n) * n
+                    t = dpt.norm()
+                    if t > 1e-12:
+                        tdir = dpt / t
+                        arm = c - self.mug_com[i_env]
+                        need = t / self._mug_w(i_env, arm, tdir, inv_i)  # impulse that cancels the slip
+                        mag = need if need <= mu_s * lam else ti.min(mu_k * lam, need)
+                        imp = -mag * tdir
+                        self._apply_mug_impulse(i_env, imp, arm.cross(imp), inv_i)
+                        self.mug_static_imp[i_env] += imp
 
     @ti.kernel
     def _kernel_robot_contacts(self):
@@ -467,7 +520,10 @@ class World:
         """
         r_in, r_out, height, bottom = self.mug_dims
         mu_s, mu_k = self.cfg.static_friction, self.cfg.dynamic_friction
-        for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
+        for i_env, k_near in ti.ndrange(self.num_envs, self.num_robot_spheres):
+            if k_near >= self.rs_mug_near_count[i_env]:
+                continue
+            i_s = self.rs_mug_near[i_env, k_near]
             lin = ti.Vector.zero(float, 3)
             ang = ti.Vector.zero(float, 3)
             rs = self.rs_radius[i_env, i_s]
@@ -530,56 +586,54 @@ class World:
             self.rs_mug_lin[i_env, i_s] = lin
             self.rs_mug_ang[i_env, i_s] = ang
 
-    @ti.kernel
-    def _kernel_robot_particles(self):
-        """Particles pushed out of robot spheres; impulses kept per particle, summed per env in order.
+    @ti.func
+    def _func_robot_particle(self, i_env, i_p):
+        """Particle i_p pushed out of robot spheres; its impulse is kept (summed per env in order later).
 
-        Broad phase first: per env, the spheres that reach the particles' bounding box; only those are
-        tested against every particle.
+        Only the spheres the substep's broad phase listed as reaching the particles are tested.
         """
         r = self.radius
-        for i_env in range(self.num_envs):
-            lo = ti.Vector([1e9, 1e9, 1e9])
-            hi = ti.Vector([-1e9, -1e9, -1e9])
-            for i_p in range(self.num_active[i_env]):
-                lo = ti.min(lo, self.x[i_env, i_p])
-                hi = ti.max(hi, self.x[i_env, i_p])
-            n = 0
-            for i_s in range(self.num_robot_spheres):
-                rs = self.rs_radius[i_env, i_s]
-                p = self.rs_pos[i_env, i_s]
-                if rs > 0 and (p > lo - rs - r).all() and (p < hi + rs + r).all():
-                    self.rs_near[i_env, n] = i_s
-                    n += 1
-            self.rs_near_count[i_env] = n
+        best = -1
+        imp = ti.Vector.zero(float, 3)
+        xi = self.x[i_env, i_p]
+        w_p = 1.0 / self.particle_mass[i_env]
+        for k in range(self.rs_near_count[i_env]):
+            i_s = self.rs_near[i_env, k]
+            rs = self.rs_radius[i_env, i_s]
+            if rs > 0:
+                dvec = xi - self.rs_pos[i_env, i_s]
+                dist = dvec.norm()
+                if 1e-9 < dist < r + rs:
+                    n = dvec / dist
+                    w_s = n.dot(self.rs_w[i_env, i_s] @ n)
+                    dlam = (r + rs - dist) / (w_p + w_s)
+                    xi += w_p * dlam * n
+                    imp = -dlam * n
+                    best = i_s
+        self.x[i_env, i_p] = xi
+        self.p_rs_index[i_env, i_p] = best
+        self.p_rs_imp[i_env, i_p] = imp
+
+    @ti.kernel
+    def _kernel_particle_pass(self, dx: ti.template()):
+        """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction dx, the static shapes,
+        the robot spheres, the mug (two-way). Each stage reads only this particle and bodies that
+        none of them moves, so one launch does what four did."""
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            best = -1
-            imp = ti.Vector.zero(float, 3)
             if i_p < self.num_active[i_env]:
-                xi = self.x[i_env, i_p]
-                w_p = 1.0 / self.particle_mass[i_env]
-                for k in range(self.rs_near_count[i_env]):
-                    i_s = self.rs_near[i_env, k]
-                    rs = self.rs_radius[i_env, i_s]
-                    if rs > 0:
-                        dvec = xi - self.rs_pos[i_env, i_s]
-                        dist = dvec.norm()
-                        if 1e-9 < dist < r + rs:
-                            n = dvec / dist
-                            w_s = n.dot(self.rs_w[i_env, i_s] @ n)
-                            dlam = (r + rs - dist) / (w_p + w_s)
-                            xi += w_p * dlam * n
-                            imp = -dlam * n
-                            best = i_s
-                self.x[i_env, i_p] = xi
-            self.p_rs_index[i_env, i_p] = best
-            self.p_rs_imp[i_env, i_p] = imp
-        for i_env in range(self.num_envs):
-            for i_p in range(self.num_active[i_env]):
-                i_s = self.p_rs_index[i_env, i_p]
-                if i_s >= 0:
-                    self.rs_imp[i_env, i_s] += self.p_rs_imp[i_env, i_p]
-                    self.rs_imp_sub[i_env, i_s] += self.p_rs_imp[i_env, i_p]
+                self.x[i_env, i_p] += dx[i_env, i_p]
+                self._func_particle_statics(i_env, i_p)
+                if ti.static(self.cfg.max_robot_spheres > 0):
+                    self._func_robot_particle(i_env, i_p)
+                if ti.static(self.has_mug):
+                    self._func_particle_mug(i_env, i_p)
+            else:
+                if ti.static(self.cfg.max_robot_spheres > 0):
+                    self.p_rs_index[i_env, i_p] = -1
+                    self.p_rs_imp[i_env, i_p] = ti.Vector.zero(float, 3)
+                if ti.static(self.has_mug):
+                    self.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
+                    self.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
 
     @ti.kernel
     def _kernel_velocities(self):
@@ -647,22 +701,19 @@ class World:
             if substep_callback is not None:
                 substep_callback(k)
             if self.cfg.max_robot_spheres > 0:
-                self._kernel_clear_substep_impulses()
+                self._kernel_begin_substep()
             self.grid.build(self.x, self.num_active)
             for _ in range(self.iterations):
                 if self.fluid_mode:
                     self._kernel_boundary_density()
-                    self.pbf.solve_density(self.x, self.num_active, self.grid)
+                    self.pbf.solve_density(self.x, self.num_active, self.grid, apply=False)
                 else:
-                    self.proxy.solve_contacts(self.x, self.x_prev, self.num_active, self.grid)
-                self._kernel_particle_statics()
-                if self.cfg.max_robot_spheres > 0:
-                    self._kernel_robot_particles()
+                    self.proxy.solve_contacts(self.x, self.x_prev, self.num_active, self.grid, apply=False)
+                self._kernel_particle_pass(self.pbf.dx if self.fluid_mode else self.proxy.dx)
+                if self.cfg.max_robot_spheres > 0 and self.has_mug:
                     self._kernel_robot_contacts()
-                if self.has_mug:
-                    self._kernel_particle_mug()
-                    self._kernel_apply_particle_impulses()
-                    self._kernel_mug_statics()
+                if self.has_mug or self.cfg.max_robot_spheres > 0:
+                    self._kernel_mug_pass()
             if post_solve_callback is not None:
                 post_solve_callback(k)
             self._kernel_velocities()

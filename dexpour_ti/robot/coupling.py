@@ -175,11 +175,15 @@ class RobotInWorld:
         for i_env in range(self.num_envs):
             if ti.static(self.world.has_mug) and self.world.blown_up[i_env] == 0:
                 hit = 0
-                # pass 0: the mug (shape 2); pass 1, only if the robot moved: floor (0) and stand (1)
-                for k, i_s in ti.ndrange(3, self.num_spheres):
-                    which = 2 if k == 0 else k - 1
-                    if self.sphere_is_base[i_s] == 0 and (k == 0 or hit > 0):
-                        hit += self._project_out(i_env, i_s, which, tol if k == 0 else 0.0, h)
+                # the mug (shape 2), only the spheres the world's broad phase found near it
+                for k in range(self.world.rs_mug_near_count[i_env]):
+                    i_s = self.world.rs_mug_near[i_env, k]
+                    if self.sphere_is_base[i_s] == 0:
+                        hit += self._project_out(i_env, i_s, 2, tol, h)
+                # then, only if the robot moved: floor (0) and stand (1)
+                for k, i_s in ti.ndrange(2, self.num_spheres):
+                    if self.sphere_is_base[i_s] == 0 and hit > 0:
+                        hit += self._project_out(i_env, i_s, k, 0.0, h)
                 if hit > 0:
                     for i_s in range(self.num_spheres):
                         self.world.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
@@ -236,10 +240,11 @@ class RobotInWorld:
         self.dyn.set_targets(target)
 
     def _substep(self, k: int) -> None:
+        # the kinematics are current here (the previous substep's, or step()'s, forward pass)
         self._kernel_contact_torques(1.0 / (self.h * self.h))
-        self.dyn.step(self.h)
-        self._kernel_floor(self.h)
+        self.dyn.step(self.h, forward=False)
         self.kin._kernel_forward()
+        self._kernel_floor(self.h)  # keeps the kinematics current for the envs it moves
         self._kernel_write_spheres(self.h)
 
     def _post_solve(self, k: int) -> None:
@@ -248,8 +253,10 @@ class RobotInWorld:
     def step(self) -> None:
         """One control period: gravity feed-forward at the current pose, then the world's substeps."""
         if self.gravity_compensation:  # on the device: no host round-trip per step
-            self.dyn.compute_gravity()
+            self.dyn.compute_gravity()  # (its forward pass makes the kinematics current)
             self.tau_gravity.copy_from(self.dyn.tau)
+        else:
+            self.kin._kernel_forward()
         self.world.step(substep_callback=self._substep, post_solve_callback=self._post_solve)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:

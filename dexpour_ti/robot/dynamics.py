@@ -288,9 +288,11 @@ class ArticulationDynamics:
         self.compute_gravity()
         return self.tau.to_numpy()
 
-    def step(self, h: float, *, drive: bool = True, enforce_limits: bool = True) -> None:
-        """Advance by h [s]: PD drives towards the targets (plus feed-forward), or torque mode."""
-        self.kin._kernel_forward()
+    def step(self, h: float, *, drive: bool = True, enforce_limits: bool = True, forward: bool = True) -> None:
+        """Advance by h [s]: PD drives towards the targets (plus feed-forward), or torque mode. A caller
+        whose kinematics are already those of the current q passes forward=False."""
+        if forward:
+            self.kin._kernel_forward()
         self._kernel_crba()
         self._kernel_zero(self.qdd)
         self._kernel_rnea(self.qdd, 1, 1)

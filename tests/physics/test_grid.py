@@ -1,11 +1,13 @@
-"""The hashed neighbour search: lists equal brute force, overflow is counted, never silent."""
+"""The neighbour search (hashed, and all-pairs for small capacities): lists equal a numpy reference,
+overflow is counted, never silent."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import taichi as ti
 
-from dexpour_ti.physics.grid import NeighbourGrid
+from dexpour_ti.physics.grid import BRUTE_FORCE_MAX, NeighbourGrid
 
 
 def _run(points: np.ndarray, cell: float, max_nb: int):
@@ -19,17 +21,21 @@ def _run(points: np.ndarray, cell: float, max_nb: int):
     return grid
 
 
-def test_neighbour_lists_equal_brute_force():
+@pytest.mark.parametrize("num", [300, 60])
+def test_neighbour_lists_equal_brute_force(num):
     rng = np.random.default_rng(3)
-    pts = rng.uniform(-0.05, 0.05, size=(2, 300, 3)) + np.array([0.5, -0.2, 0.3])
+    half = 0.05 * (num / 300) ** (1 / 3)  # the same density at both sizes
+    pts = rng.uniform(-half, half, size=(2, num, 3)) + np.array([0.5, -0.2, 0.3])
     cell = 0.012
     grid = _run(pts, cell, 64)
+    assert grid.brute_force == (num <= BRUTE_FORCE_MAX)
     counts, lists = grid.num_neighbours.to_numpy(), grid.neighbours.to_numpy()
     assert grid.overflow.to_numpy().tolist() == [0, 0]
+    assert counts.mean() > 1  # the scene has neighbours to find
     for b in range(2):
         d = np.linalg.norm(pts[b, :, None] - pts[b, None], axis=2)
-        for i in range(300):
-            ref = set(np.flatnonzero((d[i] < cell) & (np.arange(300) != i)))
+        for i in range(num):
+            ref = set(np.flatnonzero((d[i] < cell) & (np.arange(num) != i)))
             assert set(lists[b, i, : counts[b, i]]) == ref
 
 
