@@ -111,7 +111,11 @@ class World:
         # stuck to; valid while the contact persists and sticks, moved with the slider when it slides
         self.rs_anchor = ti.Vector.field(3, float, shape=(B, S))
         self.rs_anchored = ti.field(ti.i32, shape=(B, S))
+        self.rs_anchor_next = ti.Vector.field(3, float, shape=(B, S))  # where it moves at the substep's end
         self.rs_normal_sub = ti.field(float, shape=(B, S))  # normal impulse from the mug, this substep
+        self.rs_tang_sub = ti.Vector.field(3, float, shape=(B, S))  # tangential impulse from the mug, this substep
+        self.friction_capped = ti.field(ti.i32, shape=B)  # robot-mug friction clamps to the cone, this step
+        self.rs_mu = ti.Vector.field(2, float, shape=B)  # robot-mug Coulomb coefficients (static, dynamic)
         # where this substep's mug impulses will move the sphere (W P): the articulation realises it in
         # the next substep; the iterations see it now, so the sphere's share is not corrected twice
         self.rs_pending = ti.Vector.field(3, float, shape=(B, S))
@@ -212,6 +216,7 @@ class World:
     def _kernel_begin_step(self):
         for i_env in range(self.num_envs):
             self.mug_static_imp[i_env] = ti.Vector.zero(float, 3)
+            self.friction_capped[i_env] = 0
             self.kin_com[i_env, 0] = self.mug_com[i_env]
             self.kin_quat[i_env, 0] = self.mug_quat[i_env]
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
@@ -275,6 +280,7 @@ class World:
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
             self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_normal_sub[i_env, i_s] = 0.0
+            self.rs_tang_sub[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_mug_lin[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_mug_ang[i_env, i_s] = ti.Vector.zero(float, 3)
@@ -515,15 +521,17 @@ class World:
         Friction is anchored: while a contact sticks, the tangential displacement is measured from the
         mug material point the sphere first touched, not only over this substep, so a residual slip the
         split (mug / finger) correction leaves behind is taken up later instead of accumulating as creep.
-        The Coulomb bound is the same: when the needed correction exceeds mu_s x depth the contact
-        slides with mu_k and its anchor moves along with it.
+        Coulomb holds for the substep as a whole: the tangential impulse accumulated over the iterations
+        is clamped to mu x the accumulated normal impulse (as Box2D / PhysX accumulate impulses; Müller
+        et al. 2020, Sec. 3.5): stick while |P_t| <= mu_s P_n, else |P_t| = mu_k P_n and the anchor
+        moves with the slider. Each clamp is counted in `friction_capped[env]`.
         """
         r_in, r_out, height, bottom = self.mug_dims
-        mu_s, mu_k = self.cfg.static_friction, self.cfg.dynamic_friction
         for i_env, k_near in ti.ndrange(self.num_envs, self.num_robot_spheres):
             if k_near >= self.rs_mug_near_count[i_env]:
                 continue
             i_s = self.rs_mug_near[i_env, k_near]
+            mu_s, mu_k = self.rs_mu[i_env][0], self.rs_mu[i_env][1]
             lin = ti.Vector.zero(float, 3)
             ang = ti.Vector.zero(float, 3)
             rs = self.rs_radius[i_env, i_s]
@@ -560,20 +568,33 @@ class World:
                         dpt = (pc - pa) - (pc - pa).dot(nw) * nw
                         t = dpt.norm()
                         self.rs_normal_sub[i_env, i_s] += dlam
-                        imp_t = ti.Vector.zero(float, 3)  # tangential impulse on the sphere
-                        rest = ti.Vector.zero(float, 3)  # the slip allowed this iteration (sliding)
+                        acc_n = self.rs_normal_sub[i_env, i_s]
+                        imp_t = ti.Vector.zero(float, 3)  # tangential impulse on the sphere, this iteration
+                        rest = ti.Vector.zero(float, 3)  # the slip the contact keeps (sliding)
                         tdir = dpt / ti.max(t, 1e-12)
                         w_t = self._mug_w(i_env, arm, tdir, inv_i) + tdir.dot(self.rs_w[i_env, i_s] @ tdir)
                         if t > 1e-12 and w_t > 0:
-                            # the impulse that cancels the slip, through the tangential effective mass,
-                            # within the Coulomb cone of this substep's normal impulse
-                            need = t / w_t
-                            bound = self.rs_normal_sub[i_env, i_s]
-                            mag = need if need <= mu_s * bound else ti.min(mu_k * bound, need)
-                            imp_t = -mag * tdir
-                            rest = dpt * (1.0 - mag / need)
-                        self.rs_anchor[i_env, i_s] = rot.transpose() @ (pa + rest - self.mug_com[i_env])
-                        self.rs_anchored[i_env, i_s] = 1
+                            # the substep's tangential impulse if this iteration cancelled the slip
+                            # (through the tangential effective mass), clamped to the Coulomb cone of the
+                            # substep's accumulated normal impulse
+                            acc_t = self.rs_tang_sub[i_env, i_s]
+                            acc_t -= acc_t.dot(nw) * nw
+                            total = acc_t - dpt / w_t
+                            c = total.norm()
+                            if c > mu_s * acc_n:
+                                total *= mu_k * acc_n / c
+                                self.friction_capped[i_env] += 1
+                            imp_t = total - acc_t
+                            self.rs_tang_sub[i_env, i_s] = total
+                            rest = dpt + w_t * imp_t
+                            rest -= rest.dot(nw) * nw
+                        # the anchor holds through the substep's iterations (each adds to the substep's
+                        # friction as its normal impulse grows); a sliding contact's anchor then moves
+                        # with the slider, at the end of the substep
+                        if self.rs_anchored[i_env, i_s] == 0:
+                            self.rs_anchor[i_env, i_s] = rot.transpose() @ (pa - self.mug_com[i_env])
+                            self.rs_anchored[i_env, i_s] = 1
+                        self.rs_anchor_next[i_env, i_s] = rot.transpose() @ (pa + rest - self.mug_com[i_env])
                         imp = dlam * nw + imp_t  # on the sphere
                         lin = -imp
                         ang = arm.cross(-imp)
@@ -652,6 +673,8 @@ class World:
                         self.mug_quat[i_env], self.mug_quat_prev[i_env], self.h)
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
             self.rs_pos_prev[i_env, i_s] = self.rs_pos[i_env, i_s]
+            if self.rs_anchored[i_env, i_s] == 1:
+                self.rs_anchor[i_env, i_s] = self.rs_anchor_next[i_env, i_s]
 
     @ti.kernel
     def _kernel_end_step(self, inv_force_scale: float):
@@ -733,6 +756,7 @@ class World:
         mass = self.pbf.mass if self.fluid_mode else 0.01  # proxies: set_particles(mass=...)
         self.particle_mass.from_numpy(np.full(B, mass, np.float32))
         self.set_floor_tilt(None, self.cfg.floor_tilt)
+        self.set_robot_friction(None, self.cfg.static_friction, self.cfg.dynamic_friction)
 
     @ti.kernel
     def _kernel_set_particles(self, ids: ti.types.ndarray(), pos: ti.types.ndarray(), vel: ti.types.ndarray(),
@@ -852,6 +876,18 @@ class World:
         n[ids] = np.stack([np.sin(t), np.zeros_like(t), np.cos(t)], axis=1)
         self.floor_normal.from_numpy(n.astype(np.float32))
 
+    def set_robot_friction(self, env_ids, static: float | np.ndarray, dynamic: float | np.ndarray) -> None:
+        """Coulomb coefficients of the robot's contacts with the mug, per env (default: the config's
+        static_friction / dynamic_friction); e.g. for friction randomisation."""
+        ids = self._ids(env_ids)
+        mu_s = np.broadcast_to(np.asarray(static, float), (len(ids),))
+        mu_k = np.broadcast_to(np.asarray(dynamic, float), (len(ids),))
+        if np.any(mu_k < 0) or np.any(mu_k > mu_s) or not np.all(np.isfinite(mu_s)):
+            raise ValueError(f"need 0 <= dynamic <= static friction, got static {mu_s}, dynamic {mu_k}")
+        mu = self.rs_mu.to_numpy()
+        mu[ids] = np.stack([mu_s, mu_k], axis=1)
+        self.rs_mu.from_numpy(mu.astype(np.float32))
+
     def set_bowl_position(self, env_ids, xy) -> None:
         """Centre of the bowl's stand on the floor [m] (x, y)."""
         ids = self._ids(env_ids)
@@ -901,6 +937,11 @@ class World:
     def blown_up_envs(self) -> np.ndarray:
         """Bool (num_envs,): envs whose state went non-finite, out of bounds or too fast (frozen)."""
         return self.blown_up.to_numpy().astype(bool)
+
+    def friction_cap_count(self) -> np.ndarray:
+        """Per env: how often, over the last step, a robot-mug contact's friction met the Coulomb cone
+        (contact-iterations; the contact slid there), (num_envs,) int."""
+        return self.friction_capped.to_numpy()
 
     def neighbour_overflow(self) -> np.ndarray:
         """Neighbours dropped at the last substep per env because a list was full (0 when healthy)."""
