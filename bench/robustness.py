@@ -6,7 +6,9 @@ Every `--check-every` control steps: NaN in the joint state, envs flagged as blo
 deepest robot sphere in the floor and in the mug's solid (exact distances, dexpour_ti.robot.stress).
 Prints one JSON object: num_envs, steps, seed, liquid, particles, worst_floor_mm, worst_mug_mm,
 envs_over_2mm (envs that had a sphere deeper than 2 mm in the floor or the mug at a check), nan,
-blown_up_envs, wall_seconds, env_steps_per_s.
+blown_up_envs, wall_seconds, env_steps_per_s, mug_yield (whether the post-solve yield ran),
+yield_rounds (its rounds, summed over envs and steps) and friction_caps (robot-mug contact-iterations
+that met the Coulomb cone, summed).
 """
 
 from __future__ import annotations
@@ -37,18 +39,24 @@ def main() -> None:
     parser.add_argument("--particles", type=int, default=32)
     parser.add_argument("--check-every", type=int, default=5)
     parser.add_argument("--backend", default="taichi-cpu", choices=backend.BACKENDS)
+    parser.add_argument("--no-mug-yield", action="store_true",
+                        help="measure with the coupling's post-solve yield off (contact impulses only)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     backend.init_backend(args.backend)
     from dexpour_ti.robot.stress import random_target_scene, sphere_depths
 
-    sc = random_target_scene(args.num_envs, args.liquid, args.particles, seed=args.seed)
+    sc = random_target_scene(args.num_envs, args.liquid, args.particles, seed=args.seed,
+                             mug_yield=not args.no_mug_yield)
+    yields = caps = 0
     worst_floor = worst_mug = -np.inf
     over = np.zeros(args.num_envs, bool)
     nan = False
     t0 = time.perf_counter()
     for k in tqdm(range(args.steps), desc="random targets", unit="step", mininterval=5.0):
         sc.advance(k)
+        yields += int(sc.robot.yield_count().sum())
+        caps += int(sc.world.friction_cap_count().sum())
         if k % args.check_every == 0 or k == args.steps - 1:
             q, qd = sc.robot.state()
             nan |= not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))
@@ -62,6 +70,7 @@ def main() -> None:
         "worst_mug_mm": round(worst_mug * 1e3, 3), "envs_over_2mm": int(over.sum()), "nan": bool(nan),
         "blown_up_envs": int(sc.world.blown_up_envs().sum()), "wall_seconds": round(wall, 1),
         "env_steps_per_s": round(args.num_envs * args.steps / wall, 1),
+        "mug_yield": not args.no_mug_yield, "yield_rounds": yields, "friction_caps": caps,
     }, args.json)
 
 

@@ -551,13 +551,10 @@ class World:
                     w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
                     if w_m + w_s > 0:
                         dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self._mug_point_prev(i_env, pc, rot))
-                        # at most max_depenetration_speed * h of correction per iteration: a deep overlap
-                        # (a finger at its stop) resolves over substeps without launching the mug. A
-                        # kinematic sphere (an arm link, the palm: w_s = 0) also resolves the overlap its
-                        # own approach made this substep, so a fast link pushes the mug, never through it
-                        allowed = self.cfg.max_depenetration_speed * self.h
-                        if w_s == 0:
-                            allowed += ti.max(-dp.dot(nw), 0.0)
+                        # the overlap the approach made this substep, and at most max_depenetration_speed
+                        # * h more per iteration: a deep overlap (a finger at its stop) resolves over
+                        # substeps without launching the mug, a fast link pushes the mug, never through it
+                        allowed = self.cfg.max_depenetration_speed * self.h + ti.max(-dp.dot(nw), 0.0)
                         depth = rs - d
                         dlam = ti.min(depth, allowed) / (w_m + w_s)
                         # where the sphere stuck on the mug: the anchor, or (a new contact) where the

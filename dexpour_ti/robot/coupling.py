@@ -21,7 +21,7 @@ import taichi as ti
 
 from dexpour_ti.physics.world import World
 from dexpour_ti.robot import constants
-from dexpour_ti.robot.dynamics import ArticulationDynamics, cholesky_solve
+from dexpour_ti.robot.dynamics import ArticulationDynamics, cholesky_factor, cholesky_solve
 from dexpour_ti.robot.model import RobotModel
 
 MUG_OVERLAP_TOLERANCE = 1.0e-3
@@ -33,7 +33,8 @@ the robot in joint space (the mug was pinned and could not move away)."""
 class RobotInWorld:
     """A `World` with the Franka + Allegro articulation coupled to it (one robot per env)."""
 
-    def __init__(self, world: World, model: RobotModel, *, gravity_compensation: bool = True) -> None:
+    def __init__(self, world: World, model: RobotModel, *, gravity_compensation: bool = True,
+                 mug_yield: bool = True) -> None:
         if world.cfg.max_robot_spheres < model.num_spheres:
             raise ValueError(f"the world needs max_robot_spheres >= {model.num_spheres}")
         self.world = world
@@ -43,6 +44,8 @@ class RobotInWorld:
         self.kin = self.dyn.kin
         self.h = world.cfg.dt
         self.gravity_compensation = gravity_compensation
+        self.mug_yield = mug_yield
+        self.yields = ti.field(ti.i32, shape=B)  # post-solve yield rounds this control step, per env
         S, D = model.num_spheres, model.dof
         self.num_spheres = S
         # which finger (0-3) each sphere belongs to, -1 for the arm and the palm
@@ -58,6 +61,11 @@ class RobotInWorld:
         self.sphere_is_base = ti.field(ti.i32, shape=S)  # panda_link0 is bolted to the floor
         self.sphere_is_base.from_numpy((model.sphere_link == model.link_index("panda_link0")).astype(np.int32))
         self.finger_minv = ti.Matrix.field(4, 4, ti.f64, shape=(B, 4))
+        A = constants.NUM_ARM_DOF
+        self.arm_a = ti.field(ti.f64, shape=(B, A, A))  # the arm's block of the implicit system, factored
+        self.arm_minv = ti.field(ti.f64, shape=(B, A, A))  # its inverse (the hand locked to the palm)
+        self.arm_e = ti.field(ti.f64, shape=(B, A))
+        self.arm_x = ti.field(ti.f64, shape=(B, A))
         self.contact_list = ti.field(ti.i32, shape=(B, S))
         self.contact_count = ti.field(ti.i32, shape=B)
         self.tau_gravity = ti.field(ti.f64, shape=(B, D))
@@ -185,12 +193,37 @@ class RobotInWorld:
                     if self.sphere_is_base[i_s] == 0 and hit > 0:
                         hit += self._project_out(i_env, i_s, k, 0.0, h)
                 if hit > 0:
+                    self.yields[i_env] += hit
                     for i_s in range(self.num_spheres):
                         self.world.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
 
+    @ti.func
+    def _func_implicit_diag(self, i, h):
+        """What the implicit drive adds to the diagonal of joint i's row of the system [kg m^2]."""
+        return self.dyn.armature[i] + h * (self.dyn.kd[i] + self.dyn.damping[i]) + h * h * self.dyn.kp[i]
+
     @ti.kernel
     def _kernel_write_spheres(self, h: ti.f64):
-        """Sphere centres and finger effective inverse masses to the world."""
+        """Sphere centres and effective inverse masses to the world.
+
+        W_s = J_s A^-1 J_s^T with A^-1 taken block-diagonal: the arm's 7 x 7 block (M_aa with the hand
+        locked to the palm, plus the drives' implicit terms) and each finger's 4 x 4 block (its base
+        held). An arm or palm sphere gets the arm's part, a finger sphere both parts; the base link
+        (bolted to the floor) none. The articulation itself responds to the contact impulses through
+        the full system (J^T P / h^2 in the next substep)."""
+        NA = ti.static(constants.NUM_ARM_DOF)
+        for i_env in range(self.num_envs):
+            for i, j in ti.ndrange(NA, NA):
+                self.arm_a[i_env, i, j] = self.dyn.M[i_env, i, j]
+                if i == j:
+                    self.arm_a[i_env, i, j] += self._func_implicit_diag(i, h)
+            cholesky_factor(self.arm_a, i_env, NA)
+            for c in range(NA):
+                for i in range(NA):
+                    self.arm_e[i_env, i] = 1.0 if i == c else 0.0
+                cholesky_solve(self.arm_a, i_env, self.arm_e, self.arm_x, NA)
+                for i in range(NA):
+                    self.arm_minv[i_env, i, c] = self.arm_x[i_env, i]
         for i_env, f in ti.ndrange(self.num_envs, 4):
             m = ti.Matrix.zero(ti.f64, 4, 4)
             for a in ti.static(range(4)):
@@ -199,16 +232,27 @@ class RobotInWorld:
                     j = constants.NUM_ARM_DOF + 4 * f + b
                     m[a, b] = self.dyn.M[i_env, i, j]
                     if ti.static(a == b):
-                        m[a, b] += self.dyn.armature[i] + h * (self.dyn.kd[i] + self.dyn.damping[i]) + h * h * self.dyn.kp[i]
+                        m[a, b] += self._func_implicit_diag(i, h)
             self.finger_minv[i_env, f] = m.inverse()
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
             p = self.kin.sphere_pos[i_env, i_s]
             self.world.rs_pos[i_env, i_s] = ti.cast(p, ti.f32)
             w = ti.Matrix.zero(ti.f64, 3, 3)
+            i_l = self.kin.sphere_link[i_s]
+            jac_a = ti.Matrix.zero(ti.f64, 3, NA)
+            for a in ti.static(range(NA)):
+                if self.kin.ancestor[i_l, a] == 1:
+                    jl = self.kin.dof_link[a]
+                    col = (self.kin.link_rot[i_env, jl] @ self.kin.link_axis[jl]).cross(p - self.kin.link_pos[i_env, jl])
+                    for k in ti.static(range(3)):
+                        jac_a[k, a] = col[k]
+            minv = ti.Matrix.zero(ti.f64, NA, NA)
+            for a, b in ti.static(ti.ndrange(NA, NA)):
+                minv[a, b] = self.arm_minv[i_env, a, b]
+            w = jac_a @ minv @ jac_a.transpose()
             f = self.sphere_finger[i_s]
             if f >= 0:
                 jac = ti.Matrix.zero(ti.f64, 3, 4)
-                i_l = self.kin.sphere_link[i_s]
                 for a in ti.static(range(4)):
                     j = constants.NUM_ARM_DOF + 4 * f + a
                     if self.kin.ancestor[i_l, j] == 1:
@@ -216,7 +260,7 @@ class RobotInWorld:
                         col = (self.kin.link_rot[i_env, jl] @ self.kin.link_axis[jl]).cross(p - self.kin.link_pos[i_env, jl])
                         for k in ti.static(range(3)):
                             jac[k, a] = col[k]
-                w = jac @ self.finger_minv[i_env, f] @ jac.transpose()
+                w += jac @ self.finger_minv[i_env, f] @ jac.transpose()
             self.world.rs_w[i_env, i_s] = ti.cast(w, ti.f32)
 
     @ti.kernel
@@ -248,10 +292,12 @@ class RobotInWorld:
         self._kernel_write_spheres(self.h)
 
     def _post_solve(self, k: int) -> None:
-        self._kernel_guard(self.h, MUG_OVERLAP_TOLERANCE)
+        if self.mug_yield:
+            self._kernel_guard(self.h, MUG_OVERLAP_TOLERANCE)
 
     def step(self) -> None:
         """One control period: gravity feed-forward at the current pose, then the world's substeps."""
+        self.yields.fill(0)
         if self.gravity_compensation:  # on the device: no host round-trip per step
             self.dyn.compute_gravity()  # (its forward pass makes the kinematics current)
             self.tau_gravity.copy_from(self.dyn.tau)
@@ -261,6 +307,12 @@ class RobotInWorld:
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.dyn.state()
+
+    def yield_count(self) -> np.ndarray:
+        """Per env: rounds of the post-solve yield (the robot moved in joint space out of a mug that
+        could not take its push) over the last control step, (num_envs,) int; 0 when the contact
+        impulses alone kept every sphere within MUG_OVERLAP_TOLERANCE of the mug."""
+        return self.yields.to_numpy()
 
     def touch(self) -> dict[str, np.ndarray]:
         """Mean contact with the mug over the last step: fingertip normal force [N] (num_envs, 4), its

@@ -19,6 +19,22 @@ GRAVITY = (0.0, 0.0, -9.81)
 
 
 @ti.func
+def cholesky_factor(A: ti.template(), i_env, n: ti.template()):
+    """A[i_env] = L L^T in place (the lower triangle becomes L), A symmetric positive definite (n x n)."""
+    for j in range(n):
+        s = A[i_env, j, j]
+        for k in range(j):
+            s -= A[i_env, j, k] * A[i_env, j, k]
+        ljj = ti.sqrt(ti.max(s, 1e-12))
+        A[i_env, j, j] = ljj
+        for i in range(j + 1, n):
+            t = A[i_env, i, j]
+            for k in range(j):
+                t -= A[i_env, i, k] * A[i_env, j, k]
+            A[i_env, i, j] = t / ljj
+
+
+@ti.func
 def cholesky_solve(A: ti.template(), i_env, b: ti.template(), x: ti.template(), n: ti.template()):
     """Solve L L^T x = b for env i_env, L the lower triangle of A[i_env] (as left by the factorisation)."""
     for i in range(n):  # forward substitution
@@ -212,18 +228,7 @@ class ArticulationDynamics:
                     self.applied[i_env, i] = tau
                 self.A[i_env, i, i] += self.armature[i] + h * kd + h * h * kp
                 self.rhs[i_env, i] = tau - self.bias[i_env, i]
-            # Cholesky A = L L^T in place (lower triangle)
-            for j in range(D):
-                s = self.A[i_env, j, j]
-                for k in range(j):
-                    s -= self.A[i_env, j, k] * self.A[i_env, j, k]
-                ljj = ti.sqrt(ti.max(s, 1e-12))
-                self.A[i_env, j, j] = ljj
-                for i in range(j + 1, D):
-                    t = self.A[i_env, i, j]
-                    for k in range(j):
-                        t -= self.A[i_env, i, k] * self.A[i_env, j, k]
-                    self.A[i_env, i, j] = t / ljj
+            cholesky_factor(self.A, i_env, D)
             cholesky_solve(self.A, i_env, self.rhs, self.qdd, D)
             for i in range(D):
                 v = self.qd[i_env, i] + h * self.qdd[i_env, i]

@@ -105,7 +105,7 @@ class ScriptedGrasp:
 @dataclass(frozen=True)
 class GraspLog:
     """Per control step: time [s], mug frame pose (num_envs, 3) / (num_envs, 4), palm SE3 per env,
-    particles inside the mug per env."""
+    particles inside the mug per env; over the run, per env: the coupling's post-solve yield rounds."""
 
     times: list
     mug_pos: list
@@ -115,6 +115,7 @@ class GraspLog:
     world: object
     robot: object
     particles: int
+    yields: np.ndarray
 
 
 def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float = 0.7, spacing: float = 0.01,
@@ -148,7 +149,7 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
     robot = RobotInWorld(world, model)
     scripts = [ScriptedGrasp(mug_pos, close=c) for c in closes]
     robot.reset(np.stack([s.q0 for s in scripts]))
-    log = GraspLog([], [], [], [], [], world, robot, len(pts))
+    log = GraspLog([], [], [], [], [], world, robot, len(pts), np.zeros(n_env, np.int64))
     for k in range(int(round(duration / cfg.ctrl_dt))):
         t = (k + 1) * cfg.ctrl_dt
         robot.set_targets(np.stack([s.targets(t) for s in scripts]))
@@ -160,6 +161,7 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
         log.mug_quat.append(quat.copy())
         log.palms.append([ik.frame_pose(q[e]) for e in range(n_env)])
         log.in_mug.append(world.liquid_counts()["in_mug"].copy())
+        log.yields[:] += robot.yield_count()
         if callback is not None:
             callback(k, world, robot)
     return log

@@ -43,9 +43,10 @@ class RandomTargetScene:
         self.robot.step()
 
 
-def random_target_scene(num_envs: int, liquid: str = "proxy", particles: int = 32, seed: int = 0) -> RandomTargetScene:
+def random_target_scene(num_envs: int, liquid: str = "proxy", particles: int = 32, seed: int = 0, *,
+                        mug_yield: bool = True) -> RandomTargetScene:
     """Robot at home, mug (filled to 70 % with `particles` proxy spheres or ~`particles` fluid particles)
-    standing at its nominal place, bowl aside."""
+    standing at its nominal place, bowl aside. `mug_yield`: the coupling's post-solve yield on or off."""
     if liquid not in ("proxy", "fluid"):
         raise ValueError(f"unknown liquid {liquid!r}; choose proxy or fluid")
     model = load_model()
@@ -68,7 +69,7 @@ def random_target_scene(num_envs: int, liquid: str = "proxy", particles: int = 3
     world.set_bowl_position(None, BOWL_XY)
     world.set_mug_pose(None, mug_pos)
     world.set_particles(None, np.broadcast_to(scene.mug_to_world(pts, mug_pos), (num_envs, *pts.shape)), mass=mass)
-    robot = RobotInWorld(world, model)
+    robot = RobotInWorld(world, model, mug_yield=mug_yield)
     robot.reset(np.broadcast_to(constants.HOME_QPOS, (num_envs, constants.DOF)).copy())
     return RandomTargetScene(world, robot, model, len(pts), np.random.default_rng(seed))
 

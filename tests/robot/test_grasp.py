@@ -44,6 +44,7 @@ def test_proxy_grasp_lifts_by_friction(proxy_run):
     assert m["rotation_in_palm_deg"] < 5.0
     assert m["tilt_deg"] < 5.0
     assert not proxy_run.world.blown_up_envs().any()
+    assert proxy_run.yields[0] == 0  # contact impulses alone hold the mug: the fallback never fired
 
 
 def test_open_hand_does_not_lift(proxy_run):
@@ -60,6 +61,7 @@ def test_fluid_grasp_lifts_by_friction(fluid_run):
     assert m["slip_m"] < 5e-3
     assert m["rotation_in_palm_deg"] < 5.0
     assert m["tilt_deg"] < 5.0
+    assert fluid_run.yields[0] == 0
 
 
 def test_fingertips_report_touch_while_holding(proxy_run):
