@@ -6,7 +6,11 @@
 Prints (and writes with --json) one JSON object: mode, num_envs, particles, dt, substeps, sim_seconds,
 wall_seconds, env_steps_per_s, particle_substeps_per_s, peak_rss_mb, poured_fraction,
 spilled_fraction, compile_seconds (the first step, reported apart from the timed loop); with
---scene robot (the robot + mug + contents + bowl under random joint targets) also dof.
+--scene robot (the robot + mug + contents + bowl under random joint targets) also dof, kernel
+launches per control step, the coupling's post-solve yield rounds (the fallback, summed over envs and
+steps), robot-mug friction-cone clamps (summed), and the deepest robot sphere in the mug's solid and
+in the floor (each env's worst over the run, checked every 10 steps: p99 and max over envs, mm).
+--profile prints Taichi's kernel profile to stderr and adds the ten costliest kernels to the JSON.
 In fluid mode K sets the particle spacing so that a 70 % fill holds >= K particles; in proxy mode
 K is the number of proxy spheres (1-32) of the paper's APA, with the liquid's mass.
 """
@@ -14,6 +18,7 @@ K is the number of proxy spheres (1-32) of the paper's APA, with the liquid's ma
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import resource
 import sys
@@ -44,35 +49,25 @@ def tilt_quat(t: float, duration: float = 2.0, angle_deg: float = 135.0) -> np.n
 
 
 def build(mode: str, num_envs: int, particles: int):
-    """World and initial particle positions for the pour scene."""
+    """World and initial particle positions for the pour scene (no robot; the mug kinematic)."""
     from dexpour_ti.physics import scene
-    from dexpour_ti.physics.config import BowlGeometry, Liquid, MugGeometry, WorldConfig
-    from dexpour_ti.physics.world import World
+    from dexpour_ti.physics.config import MugGeometry
+    from dexpour_ti.robot.pour_scene import build_scene
 
     mug = MugGeometry()
-    if mode == "fluid":
-        spacing = scene.spacing_for_count(mug, FILL, particles)
-        pts = scene.fill_cup(mug, FILL, spacing)
-        cfg = WorldConfig(num_envs=num_envs, max_particles=len(pts), liquid=Liquid.FLUID, particle_spacing=spacing,
-                          mug=mug, bowl=BowlGeometry())
-        mass = None
-    elif mode == "proxy":
-        if not 1 <= particles <= 32:
-            raise SystemExit(f"proxy mode takes 1 to 32 spheres, got {particles}")
-        radius = 0.01
-        pts = scene.place_spheres(mug, particles, radius)
-        cfg = WorldConfig(num_envs=num_envs, max_particles=particles, liquid=Liquid.PROXY, proxy_radius=radius,
-                          mug=mug, bowl=BowlGeometry())
-        mass = FILL * mug.capacity * 1000.0 / particles  # the liquid's mass shared by the spheres
-    else:
-        raise SystemExit(f"unknown mode {mode!r}; choose proxy or fluid")
-    world = World(cfg)
-    world.set_bowl_position(None, (0.5, 0.0))
+    try:
+        if mode == "fluid":
+            sc = build_scene(num_envs, mode, fill=FILL, spacing=scene.spacing_for_count(mug, FILL, particles),
+                             bowl_xy=(0.5, 0.0), robot=False, mug=mug)
+        else:
+            sc = build_scene(num_envs, mode, fill=FILL, num_proxies=particles, capacity=particles, bowl_xy=(0.5, 0.0),
+                             robot=False, mug=mug)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
     q0 = tilt_quat(0.0)
-    world.set_mug_pose(None, POUR_ORIGIN, q0, kinematic=True)
-    world.set_particles(None, np.broadcast_to(scene.mug_to_world(pts, POUR_ORIGIN, q0), (num_envs, *pts.shape)),
-                        mass=mass)
-    return world, len(pts)
+    sc.world.set_mug_pose(None, POUR_ORIGIN, q0, kinematic=True)
+    sc.place_liquid(None, np.broadcast_to(POUR_ORIGIN, (num_envs, 3)), q0)
+    return sc.world, sc.particles
 
 
 def build_robot(mode: str, num_envs: int, particles: int):
@@ -80,7 +75,7 @@ def build_robot(mode: str, num_envs: int, particles: int):
     from dexpour_ti.robot.stress import random_target_scene
 
     sc = random_target_scene(num_envs, mode, particles, seed=0)
-    return sc.world, sc.particles, sc.advance
+    return sc.world, sc.particles, sc.advance, sc
 
 
 def main() -> None:
@@ -92,13 +87,15 @@ def main() -> None:
     parser.add_argument("--backend", default="taichi-cpu", choices=backend.BACKENDS)
     parser.add_argument("--scene", choices=("pour", "robot"), default="pour",
                         help="pour: the prescribed tilt; robot: the full scene under random joint targets")
+    parser.add_argument("--profile", action="store_true", help="Taichi's kernel profiler (slows the run a little)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
-    backend.init_backend(args.backend)
+    backend.init_backend(args.backend, kernel_profiler=args.profile)
     import taichi as ti
 
+    sc = None
     if args.scene == "robot":
-        world, n, advance = build_robot(args.mode, args.num_envs, args.particles)
+        world, n, advance, sc = build_robot(args.mode, args.num_envs, args.particles)
     else:
         world, n = build(args.mode, args.num_envs, args.particles)
 
@@ -109,12 +106,24 @@ def main() -> None:
     cfg = world.cfg
     steps = max(2, round(args.seconds / cfg.ctrl_dt))
     t0 = time.perf_counter()
-    advance(0)
+    launches = count_launches(lambda: advance(0))
     ti.sync()
     compile_s = time.perf_counter() - t0
+    if args.profile:
+        ti.profiler.clear_kernel_profiler_info()
+    yields = caps = 0
+    depth_mug = np.full(args.num_envs, -np.inf)
+    depth_floor = np.full(args.num_envs, -np.inf)
     t0 = time.perf_counter()
     for k in range(1, steps):
         advance(k)
+        if sc is not None and (k % 10 == 0 or k == steps - 1):  # the checks' own time is not excluded
+            from dexpour_ti.robot.stress import sphere_depths
+
+            yields += int(sc.robot.yield_count().sum())
+            caps += int(world.friction_cap_count().sum())
+            floor, mug = sphere_depths(sc.robot)
+            depth_floor, depth_mug = np.maximum(depth_floor, floor.max(axis=1)), np.maximum(depth_mug, mug.max(axis=1))
     ti.sync()
     wall = time.perf_counter() - t0
     counts = world.liquid_counts()
@@ -139,7 +148,53 @@ def main() -> None:
     }
     if args.scene == "robot":
         out["dof"] = 23
+        out["kernel_launches_per_step"] = launches
+        out["yield_rounds_sampled"] = yields  # at every 10th step
+        out["friction_caps_sampled"] = caps
+        for name, d in (("mug", depth_mug), ("floor", depth_floor)):
+            out[f"depth_{name}_mm_p99"] = round(float(np.percentile(d, 99)) * 1e3, 3)
+            out[f"depth_{name}_mm_max"] = round(float(d.max()) * 1e3, 3)
+    else:
+        out["kernel_launches_per_step"] = launches
+    if args.profile:
+        out["profile"] = top_kernels(10)
+        with contextlib.redirect_stdout(sys.stderr):
+            ti.profiler.print_kernel_profiler_info()
     emit(out, args.json)
+
+
+def count_launches(fn) -> int:
+    """Taichi kernel launches made by fn() (each call of a @ti.kernel; its offloaded tasks not counted apart)."""
+    from taichi.lang import kernel_impl
+
+    count = 0
+    original = kernel_impl.Kernel.__call__
+
+    def counted(self, *a, **kw):
+        nonlocal count
+        count += 1
+        return original(self, *a, **kw)
+
+    kernel_impl.Kernel.__call__ = counted
+    try:
+        fn()
+    finally:
+        kernel_impl.Kernel.__call__ = original
+    return count
+
+
+def top_kernels(n: int) -> list[dict]:
+    """The n offloaded tasks with the most total time in Taichi's kernel profiler."""
+    from taichi.profiler.kernel_profiler import get_default_kernel_profiler
+
+    p = get_default_kernel_profiler()
+    p._update_records()  # Taichi's own reader (what print_kernel_profiler_info uses)
+    p._count_statistics()
+    stats = p._statistical_results  # name -> StatisticalResult (counter, total_time [ms])
+    total = sum(r.total_time for r in stats.values()) or 1.0
+    rows = sorted(stats.values(), key=lambda r: -r.total_time)[:n]
+    return [{"kernel": r.name, "percent": round(100 * r.total_time / total, 1), "calls": r.counter,
+             "mean_ms": round(r.total_time / max(r.counter, 1), 4)} for r in rows]
 
 
 if __name__ == "__main__":

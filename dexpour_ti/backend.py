@@ -18,7 +18,8 @@ def check_backend(name: str) -> str:
     return name
 
 
-def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet: bool = True) -> str:
+def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet: bool = True,
+                 kernel_profiler: bool = False) -> str:
     """Initialise Taichi for `name` ('taichi-cpu' or 'taichi-cuda'); idempotent for the same name.
 
     Raises ValueError for an unknown name, RuntimeError if CUDA is asked for but unavailable (Taichi
@@ -36,7 +37,8 @@ def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet:
         import taichi as ti
 
         arch = ti.cpu if name == "taichi-cpu" else ti.cuda
-        ti.init(arch=arch, debug=debug, random_seed=random_seed, log_level=ti.WARN if quiet else ti.INFO)
+        ti.init(arch=arch, debug=debug, random_seed=random_seed, log_level=ti.WARN if quiet else ti.INFO,
+                kernel_profiler=kernel_profiler)
         actual = ti.lang.impl.current_cfg().arch
     if actual != arch:
         raise RuntimeError(f"backend {name!r} requested but Taichi started on {actual}; is a CUDA GPU available?")

@@ -167,6 +167,9 @@ class WorldConfig:
     friction_anchor_margin: float = 1e-3
     """A robot sphere keeps its static-friction anchor on the mug while within this gap [m] of the
     wall (a contact that the last correction just pushed apart still sticks)."""
+    shock_propagation: bool = True
+    """Robot spheres pushing the mug into a static shape that holds it see the mug's mobility along
+    their normal reduced as on a plane, w (1 - (n . n_f)^2), so a pinned mug stops them."""
     mug_contact_points: int = 24
     """Points per ring on the mug's bottom and top rims used for mug vs static contact."""
     world_half_extent: float = 10.0

@@ -15,7 +15,6 @@ hashing at that size; the lists are then in particle order.
 
 import taichi as ti
 
-
 BRUTE_FORCE_MAX = 96
 """Capacities up to this use the all-pairs search."""
 
@@ -87,19 +86,26 @@ class NeighbourGrid:
                 self.overflow[i_env] = 0
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
-                count = 0
-                dropped = 0
+                found = 0
                 xi = x[i_env, i_p]
                 for j in range(num_active[i_env]):
                     if j != i_p and (x[i_env, j] - xi).norm_sqr() < r2:
-                        if count < self.max_neighbours:
-                            self.neighbours[i_env, i_p, count] = j
-                            count += 1
-                        else:
-                            dropped += 1
-                self.num_neighbours[i_env, i_p] = count
-                if dropped > 0:
-                    ti.atomic_add(self.overflow[i_env], dropped)
+                        found = self._func_add(i_env, i_p, j, found)
+                self._func_close(i_env, i_p, found)
+
+    @ti.func
+    def _func_add(self, i_env, i_p, j, found):
+        """Neighbour number `found` of particle i_p is j: kept if the list has room. Returns found + 1."""
+        if found < self.max_neighbours:
+            self.neighbours[i_env, i_p, found] = j
+        return found + 1
+
+    @ti.func
+    def _func_close(self, i_env, i_p, found):
+        """The list holds min(found, K); the rest are counted as the env's overflow."""
+        self.num_neighbours[i_env, i_p] = ti.min(found, self.max_neighbours)
+        if found > self.max_neighbours:
+            ti.atomic_add(self.overflow[i_env], found - self.max_neighbours)
 
     @ti.kernel
     def _kernel_build_hashed(self, x: ti.template(), num_active: ti.template()):
@@ -131,8 +137,7 @@ class NeighbourGrid:
         r2 = self.cell_size * self.cell_size
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
-                count = 0
-                dropped = 0
+                found = 0
                 c0 = self.cell[i_env, i_p]
                 xi = x[i_env, i_p]
                 for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
@@ -143,13 +148,6 @@ class NeighbourGrid:
                         if self.sorted_key[i_env, k] == key:
                             if (self.sorted_pos[i_env, k] - xi).norm_sqr() < r2:
                                 j = self.sorted_index[i_env, k]
-                                if j == i_p:
-                                    continue
-                                if count < self.max_neighbours:
-                                    self.neighbours[i_env, i_p, count] = j
-                                    count += 1
-                                else:
-                                    dropped += 1
-                self.num_neighbours[i_env, i_p] = count
-                if dropped > 0:
-                    ti.atomic_add(self.overflow[i_env], dropped)
+                                if j != i_p:
+                                    found = self._func_add(i_env, i_p, j, found)
+                self._func_close(i_env, i_p, found)

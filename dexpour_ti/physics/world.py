@@ -2,10 +2,12 @@
 the robot coupling interface, advanced by one XPBD-style solver. Design: docs/physics.md.
 
 Every field has the env axis first; one `step()` advances all envs by `ctrl_dt` in `substeps`
-substeps. Per substep: predict (gravity, symplectic Euler) -> neighbour lists -> `iterations` x
-[liquid constraint (PBF density or sphere contacts), particles vs static shapes, particles vs mug
-(two-way), robot spheres vs particles and mug, mug vs static shapes] -> velocities from positions ->
-XSPH. All sums that feed back into the state run in a fixed order (deterministic on the CPU).
+substeps. Per substep: predict (gravity, symplectic Euler) -> the robot's substep (hook) -> broad
+phase -> neighbour lists -> `iterations` x [liquid constraint (PBF density or sphere contacts, Jacobi)
+-> particle pass (the liquid's correction, static shapes, robot spheres, the mug two-way) -> robot
+spheres vs the mug -> mug pass (impulses on the mug applied, mug vs static shapes)] -> post-solve hook
+-> velocities from positions -> XSPH. All sums that feed back into the state run in a fixed order
+(deterministic on the CPU).
 """
 
 import math
@@ -73,6 +75,8 @@ class World:
         self.kin_quat = ti.Vector.field(4, float, shape=(B, 2))
         self.mug_static_imp = ti.Vector.field(3, float, shape=B)  # sum of static contact impulses P
         self.mug_static_force = ti.Vector.field(3, float, shape=B)  # mean over the last step [N]
+        self.mug_support = ti.Vector.field(3, float, shape=B)  # unit normal along which the statics hold the mug
+        self.mug_support_acc = ti.Vector.field(3, float, shape=B)  # their impulse-weighted normals, this substep
         K = cfg.mug_contact_points
         self.num_mug_points = 3 * K
         self.mug_points = ti.Vector.field(3, float, shape=self.num_mug_points)  # in the body (COM) frame
@@ -107,6 +111,7 @@ class World:
         self.rs_mug_normal_imp = ti.field(float, shape=(B, S))
         self.rs_mug_lin = ti.Vector.field(3, float, shape=(B, S))
         self.rs_mug_ang = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_static_share = ti.Vector.field(3, float, shape=(B, S))  # passed through to the supports
         # static-friction anchor of each sphere on the mug: the mug material point (mug frame) the sphere
         # stuck to; valid while the contact persists and sticks, moved with the slider when it slides
         self.rs_anchor = ti.Vector.field(3, float, shape=(B, S))
@@ -232,6 +237,7 @@ class World:
         for i_env in range(self.num_envs):
             self.mug_com_prev[i_env] = self.mug_com[i_env]
             self.mug_quat_prev[i_env] = self.mug_quat[i_env]
+            self.mug_support_acc[i_env] = ti.Vector.zero(float, 3)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < self.num_active[i_env] and self.blown_up[i_env] == 0:
                 xi = self.x[i_env, i_p]
@@ -284,6 +290,7 @@ class World:
             self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_mug_lin[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_mug_ang[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_static_share[i_env, i_s] = ti.Vector.zero(float, 3)
         for i_env in range(self.num_envs):
             lo = ti.Vector([1e9, 1e9, 1e9])
             hi = ti.Vector([-1e9, -1e9, -1e9])
@@ -455,6 +462,7 @@ class World:
                 i_s = self.rs_mug_near[i_env, k]
                 lin += self.rs_mug_lin[i_env, i_s]
                 ang += self.rs_mug_ang[i_env, i_s]
+                self.mug_static_imp[i_env] += self.rs_static_share[i_env, i_s]
             inv_i = self._mug_inv_inertia_world(self._mug_rot(i_env))
             self._apply_mug_impulse(i_env, lin, ang, inv_i)
 
@@ -467,6 +475,7 @@ class World:
         the Coulomb cone holds for the body as a whole however many points touch.
         """
         mu_s, mu_k = self.cfg.static_friction, self.cfg.dynamic_friction
+        support = ti.Vector.zero(float, 3)
         if self.mug_kinematic[i_env] == 0 and self.blown_up[i_env] == 0:
             for which in ti.static(range(3)):
                 lam = 0.0
@@ -493,6 +502,7 @@ class World:
                         n_sum += dl * n
                         count += 1
                 lam_sum = lam
+                support += n_sum
                 if count > 0:  # Jacobi, averaged: symmetric in the points (no drift from sweep order)
                     lam /= count
                     self._apply_mug_impulse(i_env, lin / count, ang / count, inv_i)
@@ -513,6 +523,12 @@ class World:
                         imp = -mag * tdir
                         self._apply_mug_impulse(i_env, imp, arm.cross(imp), inv_i)
                         self.mug_static_imp[i_env] += imp
+        # the direction the static shapes held the mug along, over this substep's iterations so far (kept
+        # from the last substep until they push; cleared after a substep without support)
+        self.mug_support_acc[i_env] += support
+        acc = self.mug_support_acc[i_env]
+        if acc.norm() > 0:
+            self.mug_support[i_env] = acc.normalized()
 
     @ti.kernel
     def _kernel_robot_contacts(self):
@@ -532,6 +548,7 @@ class World:
                 continue
             i_s = self.rs_mug_near[i_env, k_near]
             mu_s, mu_k = self.rs_mu[i_env][0], self.rs_mu[i_env][1]
+            share = ti.Vector.zero(float, 3)
             lin = ti.Vector.zero(float, 3)
             ang = ti.Vector.zero(float, 3)
             rs = self.rs_radius[i_env, i_s]
@@ -548,6 +565,12 @@ class World:
                     arm = pc - self.mug_com[i_env]
                     inv_i = self._mug_inv_inertia_world(rot)
                     w_m = self._mug_w(i_env, arm, nw, inv_i)
+                    # a mug held by the floor (or the stand, the bowl) cannot give way into it: pushed
+                    # along -n against a support of normal n_f its mobility is that of a body on a plane,
+                    # w (1 - (n . n_f)^2) (shock propagation), so the sphere takes the push it cannot pass on
+                    c_f = nw.dot(self.mug_support[i_env])
+                    if ti.static(self.cfg.shock_propagation) and c_f > 0:
+                        w_m *= 1.0 - ti.min(c_f * c_f, 1.0)
                     w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
                     if w_m + w_s > 0:
                         dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self._mug_point_prev(i_env, pc, rot))
@@ -594,7 +617,14 @@ class World:
                         self.rs_anchor_next[i_env, i_s] = rot.transpose() @ (pa + rest - self.mug_com[i_env])
                         imp = dlam * nw + imp_t  # on the sphere
                         lin = -imp
-                        ang = arm.cross(-imp)
+                        if ti.static(self.cfg.shock_propagation) and c_f > 0:
+                            # the supports take the part of the reaction that pushes the mug into them
+                            # (the mobility above had it pass through the mug); booked as theirs
+                            n_f = self.mug_support[i_env]
+                            into = ti.max(-lin.dot(n_f), 0.0)
+                            lin += into * n_f
+                            share = into * n_f
+                        ang = arm.cross(lin)
                         self.rs_imp[i_env, i_s] += imp
                         self.rs_imp_sub[i_env, i_s] += imp
                         self.rs_mug_normal_imp[i_env, i_s] += dlam
@@ -603,6 +633,7 @@ class World:
                 self.rs_anchored[i_env, i_s] = 0
             self.rs_mug_lin[i_env, i_s] = lin
             self.rs_mug_ang[i_env, i_s] = ang
+            self.rs_static_share[i_env, i_s] = share
 
     @ti.func
     def _func_robot_particle(self, i_env, i_p):
@@ -664,6 +695,8 @@ class World:
                 self.v[i_env, i_p] += (self.x[i_env, i_p] - x_pred) * inv_h
         for i_env in range(self.num_envs):
             if ti.static(self.has_mug):
+                if self.mug_support_acc[i_env].norm() == 0:
+                    self.mug_support[i_env] = ti.Vector.zero(float, 3)
                 if self.blown_up[i_env] == 0:
                     self.mug_vel[i_env] = (self.mug_com[i_env] - self.mug_com_prev[i_env]) * inv_h
                     self.mug_omega[i_env] = math3d.quat_angular_velocity(
@@ -788,6 +821,7 @@ class World:
             self.mug_vel[i_env] = ti.Vector([vel[k, 0], vel[k, 1], vel[k, 2]])
             self.mug_omega[i_env] = ti.Vector([omega[k, 0], omega[k, 1], omega[k, 2]])
             self.mug_kinematic[i_env] = kinematic[k]
+            self.mug_support[i_env] = ti.Vector.zero(float, 3)
             self.kin_com[i_env, 1] = com
             self.kin_quat[i_env, 1] = q
             self.blown_up[i_env] = 0

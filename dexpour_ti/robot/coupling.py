@@ -1,17 +1,17 @@
 """The robot in the world: the articulation exchanges contacts with the particle world every substep.
 
-Per substep (from the world's substep callback, after the world's prediction):
+Per substep (from the world's substep hook, after the world's prediction):
   1. contact torques tau_c = sum_s J_s^T f_s from the impulses the world applied to the robot's
      spheres in the previous substep (f_s = P_s / h^2);
   2. the articulation steps (PD drives + gravity feed-forward + tau_c, implicit, effort-limited);
   3. spheres that went into the floor or the bowl's stand are projected out in joint space through
      the articulation's own (implicit) mass matrix: the arm rests on the floor, never passes through;
-  4. the spheres' new centres and, for the fingers, their effective inverse mass W = J M_f^-1 J^T
-     (M_f: the finger's 4 x 4 block of the implicit system, the arm and palm acting as a heavy base:
-     W = 0) go to the world, which then solves its contacts with them;
-  5. after the world's solve, a sphere still overlapping the mug by more than 1 mm met a mug that
-     could not move away (pinned against the floor or between two links): the robot yields that
-     overlap in joint space, as for the floor (step 3), so a link cannot crush the mug into the floor.
+  4. the spheres' new centres and effective inverse masses W = J A^-1 J^T (A^-1 block-diagonal: the
+     arm's 7 x 7 block with the hand locked, each finger's 4 x 4 with its joints on a stop locked) go
+     to the world, which solves its contacts with them: a pinned mug stops the arm by an impulse;
+  5. fallback, counted (`yield_count`): after the world's solve, a sphere still overlapping the mug by
+     more than 1 mm met a mug that could not move away; the robot yields that overlap in joint space,
+     as for the floor (step 3). Off with `mug_yield=False`.
 So a finger pushes the mug only as hard as its drive (0.5 N m per joint) allows, and the mug pushes
 back on the fingers and the arm; nothing attaches the mug to the hand.
 """
@@ -26,7 +26,13 @@ from dexpour_ti.robot.model import RobotModel
 
 MUG_OVERLAP_TOLERANCE = 1.0e-3
 """[m] A robot sphere's overlap with the mug the world's solve left behind beyond this is yielded by
-the robot in joint space (the mug was pinned and could not move away)."""
+the robot in joint space (the fallback: the mug was pinned and the iterations did not separate them)."""
+
+
+STOP_TOLERANCE = 1.0e-6
+"""[rad] A finger joint this close to a limit counts as resting on its stop."""
+STOP_LOCK = 1.0e6
+"""[kg m^2] Added to a finger joint's diagonal of the 4 x 4 block behind W when it rests on its stop."""
 
 
 @ti.data_oriented
@@ -46,6 +52,9 @@ class RobotInWorld:
         self.gravity_compensation = gravity_compensation
         self.mug_yield = mug_yield
         self.yields = ti.field(ti.i32, shape=B)  # post-solve yield rounds this control step, per env
+        self.floor_rounds = ti.field(ti.i32, shape=B)  # floor / stand projection rounds this control step
+        self.tau_contact = ti.field(ti.f64, shape=(B, model.dof))  # sums over the step's substeps [N m]:
+        self.tau_drive = ti.field(ti.f64, shape=(B, model.dof))  # of the contacts' and the drives' torques
         S, D = model.num_spheres, model.dof
         self.num_spheres = S
         # which finger (0-3) each sphere belongs to, -1 for the arm and the palm
@@ -103,6 +112,8 @@ class RobotInWorld:
                     f = ti.cast(self.world.rs_imp_sub[i_env, i_s], ti.f64) * inv_h2
                     m += (self.kin.sphere_pos[i_env, i_s] - o).cross(f)
             self.dyn.tau_ff[i_env, i_d] = self.tau_gravity[i_env, i_d] + axis.dot(m)
+            self.tau_contact[i_env, i_d] += axis.dot(m)
+            self.tau_drive[i_env, i_d] += self.dyn.applied[i_env, i_d]  # the previous substep's, as the contacts
 
     @ti.func
     def _shape_distance(self, i_env, p, which):
@@ -170,9 +181,11 @@ class RobotInWorld:
     def _kernel_floor(self, h: ti.f64):
         """Robot spheres out of the floor and the stand, in joint space (serial per env)."""
         for i_env in range(self.num_envs):
+            rounds = 0
             for i_s, which in ti.ndrange(self.num_spheres, 2):
                 if self.sphere_is_base[i_s] == 0:
-                    self._project_out(i_env, i_s, which, 0.0, h)
+                    rounds += self._project_out(i_env, i_s, which, 0.0, h)
+            self.floor_rounds[i_env] += rounds
 
     @ti.kernel
     def _kernel_guard(self, h: ti.f64, tol: ti.f64):
@@ -208,9 +221,9 @@ class RobotInWorld:
 
         W_s = J_s A^-1 J_s^T with A^-1 taken block-diagonal: the arm's 7 x 7 block (M_aa with the hand
         locked to the palm, plus the drives' implicit terms) and each finger's 4 x 4 block (its base
-        held). An arm or palm sphere gets the arm's part, a finger sphere both parts; the base link
-        (bolted to the floor) none. The articulation itself responds to the contact impulses through
-        the full system (J^T P / h^2 in the next substep)."""
+        held, its joints resting on a stop locked). An arm or palm sphere gets the arm's part, a finger
+        sphere both parts; the base link (bolted to the floor) none. The articulation itself responds to
+        the contact impulses through the full system (J^T P / h^2 in the next substep)."""
         NA = ti.static(constants.NUM_ARM_DOF)
         for i_env in range(self.num_envs):
             for i, j in ti.ndrange(NA, NA):
@@ -233,6 +246,14 @@ class RobotInWorld:
                     m[a, b] = self.dyn.M[i_env, i, j]
                     if ti.static(a == b):
                         m[a, b] += self._func_implicit_diag(i, h)
+                        # a joint resting on its stop does not give way to a push (the stop holds it, as
+                        # the thumb's post does): locked in W by a stiffness that dwarfs the link's inertia
+                        q = self.dyn.q[i_env, i]
+                        if q <= self.dyn.lower[i] + STOP_TOLERANCE or q >= self.dyn.upper[i] - STOP_TOLERANCE:
+                            m[a, b] += STOP_LOCK
+                        q = self.dyn.q[i_env, i]
+                        if q <= self.dyn.lower[i] + 1e-6 or q >= self.dyn.upper[i] - 1e-6:
+                            m[a, b] += 1e6
             self.finger_minv[i_env, f] = m.inverse()
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
             p = self.kin.sphere_pos[i_env, i_s]
@@ -298,6 +319,9 @@ class RobotInWorld:
     def step(self) -> None:
         """One control period: gravity feed-forward at the current pose, then the world's substeps."""
         self.yields.fill(0)
+        self.floor_rounds.fill(0)
+        self.tau_contact.fill(0)
+        self.tau_drive.fill(0)
         if self.gravity_compensation:  # on the device: no host round-trip per step
             self.dyn.compute_gravity()  # (its forward pass makes the kinematics current)
             self.tau_gravity.copy_from(self.dyn.tau)
@@ -307,6 +331,20 @@ class RobotInWorld:
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.dyn.state()
+
+    def contact_torque(self) -> np.ndarray:
+        """Mean joint torque of the contacts over the last control step, sum_s J_s^T f_s [N m],
+        (num_envs, 23): what the world's contact impulses did to the articulation."""
+        return self.tau_contact.to_numpy() / self.world.cfg.substeps
+
+    def floor_projection_count(self) -> np.ndarray:
+        """Per env: rounds of the joint-space projection that kept spheres out of the floor and the
+        stand over the last control step, (num_envs,) int (a position correction, not an impulse)."""
+        return self.floor_rounds.to_numpy()
+
+    def drive_torque(self) -> np.ndarray:
+        """Mean torque of the joint drives (PD, effort-limited) over the last control step [N m], (num_envs, 23)."""
+        return self.tau_drive.to_numpy() / self.world.cfg.substeps
 
     def yield_count(self) -> np.ndarray:
         """Per env: rounds of the post-solve yield (the robot moved in joint space out of a mug that

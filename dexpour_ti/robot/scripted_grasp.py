@@ -13,6 +13,9 @@ so it is commanded to its upper limit (1.163) as well. The thumb used to close b
 (joint_13.0 to 0.86, joint_14.0 to 1.0) while touching the wall: the drive-limited flexion walked it up
 the wall, off the joint_12.0 stop (to 1.25), and at lift-off the weight pushed it back down to the
 stop: the thumb side of the mug dropped about 12 mm and the mug tilted 10 deg (proxies) / 6 deg (fluid).
+
+The palm stops 25 mm short of the wall (`palm_to_wall`): with the thumb's stops holding in the contact
+solve, a palm 15 mm off let the mug pivot about the post at lift-off (6.8 deg, proxies).
 """
 
 from __future__ import annotations
@@ -59,7 +62,7 @@ class ScriptedGrasp:
     """Joint targets that grasp the mug standing at `mug_position` and lift it by `lift_height`."""
 
     def __init__(self, mug_position, *, lift_height: float = 0.3, close: bool = True,
-                 palm_to_wall: float = 0.015, times: GraspTimes = GraspTimes()) -> None:
+                 palm_to_wall: float = 0.025, times: GraspTimes = GraspTimes()) -> None:
         self.mug = np.asarray(mug_position, float)
         self.close = close
         self.times = times
@@ -123,33 +126,17 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
     """Simulate the scripted grasp in one world, env e closing its hand iff closes[e]; the mug is
     filled to `fill` with PBF fluid at `spacing` or with `num_proxies` spheres of the liquid's mass.
     `callback(k, world, robot)` runs after every control step (pictures, progress)."""
-    from dexpour_ti.physics import scene
-    from dexpour_ti.physics.config import Liquid, MugGeometry, WorldConfig
-    from dexpour_ti.physics.world import World
-    from dexpour_ti.robot.coupling import RobotInWorld
-    from dexpour_ti.robot.model import load_model
+    from dexpour_ti.physics.config import Liquid
+    from dexpour_ti.robot.pour_scene import as_liquid, build_scene
 
-    model = load_model()
-    mug = MugGeometry()
     n_env = len(closes)
     mug_pos = np.array(constants.MUG_NOMINAL_POSITION)
-    if liquid == Liquid.PROXY:
-        pts = scene.place_spheres(mug, num_proxies, proxy_radius)
-        cfg = WorldConfig(num_envs=n_env, max_particles=len(pts), liquid=liquid, proxy_radius=proxy_radius, mug=mug,
-                          max_robot_spheres=model.num_spheres)
-        mass = fill * mug.capacity * 1000.0 / len(pts)
-    else:
-        pts = scene.fill_cup(mug, fill, spacing)
-        cfg = WorldConfig(num_envs=n_env, max_particles=len(pts), liquid=liquid, particle_spacing=spacing, mug=mug,
-                          max_robot_spheres=model.num_spheres)
-        mass = None
-    world = World(cfg)
-    world.set_mug_pose(None, mug_pos)
-    world.set_particles(None, np.broadcast_to(scene.mug_to_world(pts, mug_pos), (n_env, *pts.shape)), mass=mass)
-    robot = RobotInWorld(world, model)
+    sc = build_scene(n_env, liquid, fill=fill, num_proxies=num_proxies, proxy_radius=proxy_radius, spacing=spacing,
+                     capacity=num_proxies if as_liquid(liquid) == Liquid.PROXY else None, mug_position=mug_pos, bowl_xy=None)
+    world, robot, cfg = sc.world, sc.robot, sc.world.cfg
     scripts = [ScriptedGrasp(mug_pos, close=c) for c in closes]
     robot.reset(np.stack([s.q0 for s in scripts]))
-    log = GraspLog([], [], [], [], [], world, robot, len(pts), np.zeros(n_env, np.int64))
+    log = GraspLog([], [], [], [], [], world, robot, sc.particles, np.zeros(n_env, np.int64))
     for k in range(int(round(duration / cfg.ctrl_dt))):
         t = (k + 1) * cfg.ctrl_dt
         robot.set_targets(np.stack([s.targets(t) for s in scripts]))

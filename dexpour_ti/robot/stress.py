@@ -13,16 +13,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from dexpour_ti.physics import scene
-from dexpour_ti.physics.config import BowlGeometry, Liquid, MugGeometry, WorldConfig
+from dexpour_ti.physics.config import Liquid, MugGeometry
 from dexpour_ti.physics.world import World
 from dexpour_ti.robot import constants
 from dexpour_ti.robot.coupling import RobotInWorld
-from dexpour_ti.robot.model import RobotModel, load_model
+from dexpour_ti.robot.model import RobotModel
+from dexpour_ti.robot.pour_scene import as_liquid, build_scene
 
 FILL = 0.7
 TARGET_PERIOD_STEPS = 30
 """A new random target every 30 control steps (0.5 s at 60 Hz)."""
 BOWL_XY = (0.3, -0.4)
+"""The bowl stands closer to the mug here than in the task, within the random arm's reach."""
 
 
 @dataclass
@@ -47,31 +49,15 @@ def random_target_scene(num_envs: int, liquid: str = "proxy", particles: int = 3
                         mug_yield: bool = True) -> RandomTargetScene:
     """Robot at home, mug (filled to 70 % with `particles` proxy spheres or ~`particles` fluid particles)
     standing at its nominal place, bowl aside. `mug_yield`: the coupling's post-solve yield on or off."""
-    if liquid not in ("proxy", "fluid"):
-        raise ValueError(f"unknown liquid {liquid!r}; choose proxy or fluid")
-    model = load_model()
+    liquid = as_liquid(liquid)
     mug = MugGeometry()
-    mug_pos = np.array(constants.MUG_NOMINAL_POSITION)
-    if liquid == "fluid":
-        spacing = scene.spacing_for_count(mug, FILL, particles)
-        pts = scene.fill_cup(mug, FILL, spacing)
-        cfg = WorldConfig(num_envs=num_envs, max_particles=len(pts), liquid=Liquid.FLUID, particle_spacing=spacing,
-                          mug=mug, bowl=BowlGeometry(), max_robot_spheres=model.num_spheres)
-        mass = None
+    if liquid == Liquid.FLUID:
+        sc = build_scene(num_envs, liquid, fill=FILL, spacing=scene.spacing_for_count(mug, FILL, particles),
+                         bowl_xy=BOWL_XY, mug_yield=mug_yield, mug=mug)
     else:
-        if not 1 <= particles <= 32:
-            raise ValueError(f"proxy mode takes 1 to 32 spheres, got {particles}")
-        pts = scene.place_spheres(mug, particles, 0.01)
-        cfg = WorldConfig(num_envs=num_envs, max_particles=particles, liquid=Liquid.PROXY, proxy_radius=0.01,
-                          mug=mug, bowl=BowlGeometry(), max_robot_spheres=model.num_spheres)
-        mass = FILL * mug.capacity * 1000.0 / particles  # the liquid's mass shared by the spheres
-    world = World(cfg)
-    world.set_bowl_position(None, BOWL_XY)
-    world.set_mug_pose(None, mug_pos)
-    world.set_particles(None, np.broadcast_to(scene.mug_to_world(pts, mug_pos), (num_envs, *pts.shape)), mass=mass)
-    robot = RobotInWorld(world, model, mug_yield=mug_yield)
-    robot.reset(np.broadcast_to(constants.HOME_QPOS, (num_envs, constants.DOF)).copy())
-    return RandomTargetScene(world, robot, model, len(pts), np.random.default_rng(seed))
+        sc = build_scene(num_envs, liquid, fill=FILL, num_proxies=particles, capacity=particles, bowl_xy=BOWL_XY,
+                         mug_yield=mug_yield, mug=mug)
+    return RandomTargetScene(sc.world, sc.robot, sc.model, sc.particles, np.random.default_rng(seed))
 
 
 def _box2(px, pz, cx, cz, ex, ez):

@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass, field, replace
 
 from dexpour_ti.physics.config import Liquid
+from dexpour_ti.robot import constants
+from dexpour_ti.robot.pour_scene import BOWL_NOMINAL_XY
 
 #: The reward terms of Section III-A by stage, plus the curriculum's motion penalties and the goal
 #: reward of the "goal only" ablation. Names are the paper's.
@@ -146,9 +148,9 @@ class TaskConfig:
     """Largest change of a hand joint target per control step [rad]."""
     palm_action_scale: tuple[float, float] = (0.01, 0.05)
     """Palm mode: largest translation [m] and rotation [rad] per control step."""
-    mug_nominal_xy: tuple[float, float] = (0.55, 0.0)
+    mug_nominal_xy: tuple[float, float] = constants.MUG_NOMINAL_POSITION[:2]
     """Mug standing on the floor in front of the robot [m]."""
-    bowl_nominal_xy: tuple[float, float] = (0.50, -0.35)
+    bowl_nominal_xy: tuple[float, float] = BOWL_NOMINAL_XY
     """Bowl stand's foot centre [m]: beside the mug on the fingertips' side, clear of the approach. The
     pour turns the hand about its palm normal, so the fingers end up under the mug and carry it (a
     pour towards +x, tried first, put the palm above the mug and the mug fell out of the hand)."""

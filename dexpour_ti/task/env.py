@@ -18,11 +18,9 @@ import pinocchio as pin
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from dexpour_ti.physics import scene
-from dexpour_ti.physics.config import BowlGeometry, Liquid, MugGeometry, WorldConfig
-from dexpour_ti.physics.world import World
+from dexpour_ti.physics.config import Liquid, MugGeometry
 from dexpour_ti.robot import constants, ik
-from dexpour_ti.robot.coupling import RobotInWorld
-from dexpour_ti.robot.model import load_model
+from dexpour_ti.robot.pour_scene import build_scene, liquid_points
 from dexpour_ti.task import rewards
 from dexpour_ti.task.config import MOTION_TERMS, TERM_NAMES, TaskConfig
 from dexpour_ti.task.metrics import EpisodeTracker
@@ -63,21 +61,13 @@ class DexPourVecEnv(VectorEnv):
         self.cfg = cfg
         self.autoreset = autoreset
         self.num_envs = B = cfg.num_envs
-        self.mug = MugGeometry()
-        self.bowl = BowlGeometry()
-        self.model = load_model()
-        if cfg.liquid == Liquid.PROXY:
-            capacity = 32
-        else:
-            capacity = scene.fill_count(self.mug, cfg.fill, cfg.particle_spacing)
-            if capacity < 1:
-                raise ValueError(f"fill {cfg.fill} at spacing {cfg.particle_spacing} m gives no particle")
-        wcfg = WorldConfig(num_envs=B, max_particles=capacity, liquid=cfg.liquid, mug=self.mug, bowl=self.bowl,
-                           particle_spacing=cfg.particle_spacing, proxy_radius=cfg.proxy_radius,
-                           max_robot_spheres=self.model.num_spheres)
-        self.world = World(wcfg)
-        self.robot = RobotInWorld(self.world, self.model)
-        self.ctrl_dt = wcfg.ctrl_dt
+        if cfg.liquid == Liquid.FLUID and scene.fill_count(MugGeometry(), cfg.fill, cfg.particle_spacing) < 1:
+            raise ValueError(f"fill {cfg.fill} at spacing {cfg.particle_spacing} m gives no particle")
+        self.scene = build_scene(B, cfg.liquid, fill=cfg.fill, proxy_radius=cfg.proxy_radius,
+                                 spacing=cfg.particle_spacing, bowl_xy=cfg.bowl_nominal_xy)
+        self.world, self.robot, self.model = self.scene.world, self.scene.robot, self.scene.model
+        self.mug, self.bowl = self.world.cfg.mug, self.world.cfg.bowl
+        self.ctrl_dt = self.world.cfg.ctrl_dt
         self.max_steps = int(round(cfg.episode_seconds / self.ctrl_dt))
         # action space
         self.action_dim = D if cfg.action_mode == "joint" else 6 + NUM_HAND_DOF
@@ -169,17 +159,10 @@ class DexPourVecEnv(VectorEnv):
         self.world.set_mug_pose(env_ids, mug_pos)
         self.world.set_bowl_position(env_ids, bowl_xy)
         self.bowl_xy[env_ids] = bowl_xy
-        if cfg.liquid == Liquid.PROXY:
-            n = self.num_spheres
-            local = scene.place_spheres(self.mug, n, cfg.proxy_radius)
-            mass = cfg.fill * self.mug.capacity * 1000.0 / n
-            pts = np.stack([scene.mug_to_world(local, p) for p in mug_pos])
-            self.world.set_particles(env_ids, pts, mass=mass)
-        else:
-            local = scene.fill_cup(self.mug, cfg.fill, cfg.particle_spacing)
-            pts = np.stack([scene.mug_to_world(local, p) for p in mug_pos])
-            self.world.set_particles(env_ids, pts)
-        self.particle_count[env_ids] = pts.shape[1]
+        local, mass = liquid_points(self.mug, cfg.liquid, cfg.fill, num_proxies=self.num_spheres,
+                                    proxy_radius=cfg.proxy_radius, spacing=cfg.particle_spacing)
+        self.scene.place_liquid(env_ids, mug_pos, points=local, mass=mass)
+        self.particle_count[env_ids] = len(local)
         q_all, qd_all = self.robot.state()
         q_all[env_ids] = q0
         qd_all[env_ids] = 0.0

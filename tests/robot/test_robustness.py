@@ -44,12 +44,13 @@ def test_sphere_depths_measure_overlap_exactly():
 
 
 def test_a_mug_that_cannot_move_stops_the_hand():
-    """The palm driven 8 cm down into a mug that cannot move (kinematic: as pinned as a mug pressed
-    into the floor) stops on its rim through contact impulses alone, the post-solve yield off: the
-    palm's spheres carry the arm's effective inverse mass into the solve, and the articulation feels
-    the reaction as joint torque. With the palm at rest on the rim, the mean contact torque on the arm
-    balances the drives' (static equilibrium; measured within 8 %). Without the arm's mass in the
-    solve (W = 0) the palm went 25 mm into the wall."""
+    """The palm driven 4 cm down into a mug that cannot move (kinematic: as pinned as a mug pressed
+    into the floor) stops on its rim through contact impulses alone, with no position projection (the
+    post-solve yield off, the floor's never needed): the palm's spheres carry the arm's effective
+    inverse mass into the solve, and the articulation feels the reaction as joint torque. With the
+    palm at rest on the rim, the mean contact torque on the arm balances the drives' (static
+    equilibrium; measured within 3 %). Without the arm's mass in the solve (W = 0) the palm went 25 mm
+    into the wall."""
     sc = random_target_scene(1, "proxy", 1, seed=0, mug_yield=False)
     x0 = 0.55
     sc.world.set_mug_pose(None, (x0, 0.0, 0.0), kinematic=True)
@@ -58,22 +59,25 @@ def test_a_mug_that_cannot_move_stops_the_hand():
     q = constants.HOME_QPOS.copy()
     worst = 0.0
     contact, drive = np.zeros(constants.NUM_ARM_DOF), np.zeros(constants.NUM_ARM_DOF)
+    projections = 0
     for k in range(150):
-        z = 0.35 + (0.10 - 0.35) * min(k / 90, 1.0)  # palm centre to 8 cm below the rim
+        z = 0.35 + (0.14 - 0.35) * min(k / 90, 1.0)  # palm centre to 4 cm below the rim
         q, _ = ik.solve_pose(q, pin.SE3(down, np.array([x0, 0.0, z])), iters=30)
         sc.robot.set_targets(q[None])
         sc.robot.step()
         worst = max(worst, float(sphere_depths(sc.robot)[1].max()))
         if k >= 120:  # at rest on the rim: the contact torque J^T f against the drives
             arm = slice(0, constants.NUM_ARM_DOF)
-            contact += (sc.robot.dyn.tau_ff.to_numpy() - sc.robot.tau_gravity.to_numpy())[0, arm] / 30
-            drive += sc.robot.dyn.applied.to_numpy()[0, arm] / 30
+            contact += sc.robot.contact_torque()[0, arm] / 30
+            drive += sc.robot.drive_torque()[0, arm] / 30
+        projections += int(sc.robot.floor_projection_count().sum() + sc.robot.yield_count().sum())
     final = float(sphere_depths(sc.robot)[1].max())
     balance = np.linalg.norm(contact + drive) / np.linalg.norm(drive)
-    print(f"hand on a pinned mug: deepest sphere {worst * 1e3:.2f} mm, at the end {final * 1e3:.2f} mm; mean arm "
+    print(f"hand on a pinned mug: deepest sphere {worst * 1e3:.2f} mm, at the end {final * 1e3:.2f} mm, floor "
+          f"and yield projection rounds {projections}; mean arm "
           f"drive torque {np.round(drive, 1)} N m, contact torque {np.round(contact, 1)} N m (off by {balance:.1%})")
     assert final > -0.0005  # still on the rim (within half a millimetre)
     assert worst < 0.002
-    assert sc.robot.yield_count().sum() == 0
+    assert projections == 0  # no projection of any kind, yield or floor, in the whole run
     assert np.abs(drive[1]) > 20.0  # the shoulder drive is pushing down hard
     assert balance < 0.15
