@@ -211,6 +211,12 @@ class RobotInWorld:
                         self.world.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
 
     @ti.func
+    def _func_jacobian_column(self, i_env, j, p):
+        """d p / d q_j [m/rad] of a point p moving with a link below joint j (revolute)."""
+        jl = self.kin.dof_link[j]
+        return (self.kin.link_rot[i_env, jl] @ self.kin.link_axis[jl]).cross(p - self.kin.link_pos[i_env, jl])
+
+    @ti.func
     def _func_implicit_diag(self, i, h):
         """What the implicit drive adds to the diagonal of joint i's row of the system [kg m^2]."""
         return self.dyn.armature[i] + h * (self.dyn.kd[i] + self.dyn.damping[i]) + h * h * self.dyn.kp[i]
@@ -263,8 +269,7 @@ class RobotInWorld:
             jac_a = ti.Matrix.zero(ti.f64, 3, NA)
             for a in ti.static(range(NA)):
                 if self.kin.ancestor[i_l, a] == 1:
-                    jl = self.kin.dof_link[a]
-                    col = (self.kin.link_rot[i_env, jl] @ self.kin.link_axis[jl]).cross(p - self.kin.link_pos[i_env, jl])
+                    col = self._func_jacobian_column(i_env, a, p)
                     for k in ti.static(range(3)):
                         jac_a[k, a] = col[k]
             minv = ti.Matrix.zero(ti.f64, NA, NA)
@@ -277,8 +282,7 @@ class RobotInWorld:
                 for a in ti.static(range(4)):
                     j = constants.NUM_ARM_DOF + 4 * f + a
                     if self.kin.ancestor[i_l, j] == 1:
-                        jl = self.kin.dof_link[j]
-                        col = (self.kin.link_rot[i_env, jl] @ self.kin.link_axis[jl]).cross(p - self.kin.link_pos[i_env, jl])
+                        col = self._func_jacobian_column(i_env, j, p)
                         for k in ti.static(range(3)):
                             jac[k, a] = col[k]
                 w += jac @ self.finger_minv[i_env, f] @ jac.transpose()

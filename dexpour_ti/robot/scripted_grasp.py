@@ -131,8 +131,9 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
 
     n_env = len(closes)
     mug_pos = np.array(constants.MUG_NOMINAL_POSITION)
+    proxies = as_liquid(liquid) == Liquid.PROXY
     sc = build_scene(n_env, liquid, fill=fill, num_proxies=num_proxies, proxy_radius=proxy_radius, spacing=spacing,
-                     capacity=num_proxies if as_liquid(liquid) == Liquid.PROXY else None, mug_position=mug_pos, bowl_xy=None)
+                     capacity=num_proxies if proxies else None, mug_position=mug_pos, bowl_xy=None)
     world, robot, cfg = sc.world, sc.robot, sc.world.cfg
     scripts = [ScriptedGrasp(mug_pos, close=c) for c in closes]
     robot.reset(np.stack([s.q0 for s in scripts]))
