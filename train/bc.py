@@ -115,8 +115,9 @@ def demo_statistics(obs: np.ndarray, const_std: float = 1e-6, min_std: float = 0
     `const_std`, e.g. a touch flag that never fired) is centred but not scaled (variance 1); the others'
     std is at least `min_std`. Scaled by a ~0 std, any deviation the clone meets later would hit the
     clip and look like a huge input."""
-    mean = obs.mean(axis=0).astype(np.float64)
-    var = np.maximum(obs.var(axis=0).astype(np.float64), min_std ** 2)
+    obs = np.asarray(obs, np.float64)  # a float32 reduction over thousands of rows reads a constant as std ~1e-6
+    mean = obs.mean(axis=0)
+    var = np.maximum(obs.var(axis=0), min_std ** 2)
     var[obs.std(axis=0) < const_std] = 1.0
     return mean, var
 

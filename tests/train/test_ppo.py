@@ -174,7 +174,7 @@ def test_behaviour_cloning_warm_start(tmp_path):
     assert mse() < 0.25 * before
     assert summary["rounds"][0]["steps"] > len(data.obs)  # DAgger's episodes were added
     assert vec.obs_rms.mean == pytest.approx(m)
-    const = data.obs.std(0) < 1e-6
+    const = data.obs.astype(np.float64).std(0) < 1e-6
     assert const.any() and np.all(vec.obs_rms.var[const] == 1.0)  # e.g. the bowl height: centred, not scaled
     before_count = vec.obs_rms.count
     vec.obs_rms.update(np.ones((4, data.obs.shape[1])))
