@@ -565,12 +565,17 @@ class World:
                     arm = pc - self.mug_com[i_env]
                     inv_i = self._mug_inv_inertia_world(rot)
                     w_m = self._mug_w(i_env, arm, nw, inv_i)
-                    # a mug held by the floor (or the stand, the bowl) cannot give way into it: pushed
-                    # along -n against a support of normal n_f its mobility is that of a body on a plane,
-                    # w (1 - (n . n_f)^2) (shock propagation), so the sphere takes the push it cannot pass on
+                    # shock propagation: a mug held by the floor (or the stand, the bowl) cannot give way
+                    # into it. Pushed along -n against a support of normal n_f, within the support's
+                    # friction cone (tan < mu) it is pinned (w = 0); beyond, it slides as a body on a
+                    # plane, w (1 - (n . n_f)^2). The sphere takes what the mug cannot
                     c_f = nw.dot(self.mug_support[i_env])
                     if ti.static(self.cfg.shock_propagation) and c_f > 0:
-                        w_m *= 1.0 - ti.min(c_f * c_f, 1.0)
+                        s_f = ti.sqrt(ti.max(1.0 - c_f * c_f, 0.0))
+                        if s_f <= self.cfg.static_friction * c_f:
+                            w_m = 0.0
+                        else:
+                            w_m *= s_f * s_f
                     w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
                     if w_m + w_s > 0:
                         dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self._mug_point_prev(i_env, pc, rot))
@@ -619,11 +624,15 @@ class World:
                         lin = -imp
                         if ti.static(self.cfg.shock_propagation) and c_f > 0:
                             # the supports take the part of the reaction that pushes the mug into them
-                            # (the mobility above had it pass through the mug); booked as theirs
+                            # and, up to mu_s times that, its part along them (their friction): the
+                            # mobility above passed it through the mug; booked as the supports' impulse
                             n_f = self.mug_support[i_env]
                             into = ti.max(-lin.dot(n_f), 0.0)
-                            lin += into * n_f
-                            share = into * n_f
+                            along = lin - lin.dot(n_f) * n_f
+                            a = along.norm()
+                            held = ti.min(a, self.cfg.static_friction * into)
+                            share = into * n_f - along * (held / ti.max(a, 1e-12))
+                            lin += share
                         ang = arm.cross(lin)
                         self.rs_imp[i_env, i_s] += imp
                         self.rs_imp_sub[i_env, i_s] += imp

@@ -257,9 +257,6 @@ class RobotInWorld:
                         q = self.dyn.q[i_env, i]
                         if q <= self.dyn.lower[i] + STOP_TOLERANCE or q >= self.dyn.upper[i] - STOP_TOLERANCE:
                             m[a, b] += STOP_LOCK
-                        q = self.dyn.q[i_env, i]
-                        if q <= self.dyn.lower[i] + 1e-6 or q >= self.dyn.upper[i] - 1e-6:
-                            m[a, b] += 1e6
             self.finger_minv[i_env, f] = m.inverse()
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
             p = self.kin.sphere_pos[i_env, i_s]
