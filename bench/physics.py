@@ -121,7 +121,7 @@ def main() -> None:
             from dexpour_ti.robot.stress import sphere_depths
 
             yields += int(sc.robot.yield_count().sum())
-            caps += int(world.friction_cap_count().sum())
+            caps += int(sc.robot.friction_cap_count().sum())
             floor, mug = sphere_depths(sc.robot)
             depth_floor, depth_mug = np.maximum(depth_floor, floor.max(axis=1)), np.maximum(depth_mug, mug.max(axis=1))
     ti.sync()

@@ -56,7 +56,7 @@ def main() -> None:
     for k in tqdm(range(args.steps), desc="random targets", unit="step", mininterval=5.0):
         sc.advance(k)
         yields += int(sc.robot.yield_count().sum())
-        caps += int(sc.world.friction_cap_count().sum())
+        caps += int(sc.robot.friction_cap_count().sum())
         if k % args.check_every == 0 or k == args.steps - 1:
             q, qd = sc.robot.state()
             nan |= not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))

@@ -68,7 +68,6 @@ def main() -> None:
         if any(abs(t - s) < 1e-6 for s in snap_times):
             pos, quat = world.mug_pose()
             n = world.num_active_particles()[0]
-            robot.kin._kernel_forward()
             snaps[t] = (robot.kin.sphere_positions()[0].copy(), pos[0].copy(), quat[0].copy(),
                         world.particle_positions()[0, :n].copy())
 

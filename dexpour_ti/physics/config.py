@@ -159,17 +159,6 @@ class WorldConfig:
     floor_tilt: float = 0.0
     """Initial tilt of every env's floor about the world y axis [rad]; World.set_floor_tilt() sets it per env."""
     fluid: FluidParams = field(default_factory=FluidParams)
-    max_robot_spheres: int = 0
-    """Capacity of the robot coupling interface (moving collision spheres per env)."""
-    max_depenetration_speed: float = 0.5
-    """Cap on how fast a robot sphere's overlap with the mug is resolved [m/s] (as PhysX's
-    maxDepenetrationVelocity): per iteration at most this times h of correction."""
-    friction_anchor_margin: float = 1e-3
-    """A robot sphere keeps its static-friction anchor on the mug while within this gap [m] of the
-    wall (a contact that the last correction just pushed apart still sticks)."""
-    shock_propagation: bool = True
-    """Robot spheres pushing the mug into a static shape that holds it see the mug's mobility along
-    their normal reduced as on a plane, w (1 - (n . n_f)^2), so a pinned mug stops them."""
     mug_contact_points: int = 24
     """Points per ring on the mug's bottom and top rims used for mug vs static contact."""
     world_half_extent: float = 10.0
@@ -182,8 +171,8 @@ class WorldConfig:
     def __post_init__(self) -> None:
         if self.num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
-        if self.max_particles < 0 or self.max_robot_spheres < 0:
-            raise ValueError("capacities must be >= 0")
+        if self.max_particles < 0:
+            raise ValueError("max_particles must be >= 0")
         if self.substeps < 1 or self.ctrl_dt <= 0:
             raise ValueError("ctrl_dt must be > 0 and substeps >= 1")
         if not 0 <= self.dynamic_friction <= self.static_friction:
@@ -209,3 +198,23 @@ class WorldConfig:
         if self.particle_speed_cap > 0:
             return self.particle_speed_cap
         return self.particle_radius / self.dt
+
+
+@dataclass(frozen=True)
+class CouplerConfig:
+    """Contacts of the driven collision spheres (the robot's) with the mug and the particles."""
+
+    max_depenetration_speed: float = 0.5
+    """Cap on how fast a sphere's overlap with the mug is resolved [m/s] (as PhysX's
+    maxDepenetrationVelocity): per iteration at most this times h of correction."""
+    friction_anchor_margin: float = 1e-3
+    """A sphere keeps its static-friction anchor on the mug while within this gap [m] of the wall (a
+    contact that the last correction just pushed apart still sticks)."""
+    shock_propagation: bool = True
+    """A mug held by a static shape (normal n_f) gives way to a sphere's push (normal n) only in the
+    support's plane: pinned within the support's friction cone, else mobility w (1 - (n . n_f)^2);
+    the supports take the rest of the reaction, so a pinned mug stops the sphere."""
+
+    def __post_init__(self) -> None:
+        if self.max_depenetration_speed <= 0 or self.friction_anchor_margin < 0:
+            raise ValueError("need max_depenetration_speed > 0 and friction_anchor_margin >= 0")

@@ -1,13 +1,13 @@
-"""The batched world: particles (PBF fluid or proxy spheres), the mug rigid body, static shapes and
-the robot coupling interface, advanced by one XPBD-style solver. Design: docs/physics.md.
+"""The batched world: particles (PBF fluid or proxy spheres), the mug rigid body and static shapes,
+advanced by one XPBD-style solver. Design: docs/physics.md.
 
 Every field has the env axis first; one `step()` advances all envs by `ctrl_dt` in `substeps`
-substeps. Per substep: predict (gravity, symplectic Euler) -> the robot's substep (hook) -> broad
-phase -> neighbour lists -> `iterations` x [liquid constraint (PBF density or sphere contacts, Jacobi)
--> particle pass (the liquid's correction, static shapes, robot spheres, the mug two-way) -> robot
-spheres vs the mug -> mug pass (impulses on the mug applied, mug vs static shapes)] -> post-solve hook
--> velocities from positions -> XSPH. All sums that feed back into the state run in a fixed order
-(deterministic on the CPU).
+substeps. Per substep: predict (gravity, symplectic Euler) -> neighbour lists -> `iterations` x
+[liquid constraint (PBF density or sphere contacts, Jacobi) -> particle pass (the liquid's correction,
+static shapes, the mug two-way) -> mug pass (impulses on the mug applied, mug vs static shapes)] ->
+velocities from positions -> XSPH. Moving collision spheres driven from outside (the robot) are
+coupled in by `dexpour_ti.physics.coupler.Coupler`, whose step runs these stages with its own between
+them. All sums that feed back into the state run in a fixed order (deterministic on the CPU).
 """
 
 import math
@@ -33,7 +33,6 @@ class World:
         self.cfg = cfg
         B = self.num_envs = cfg.num_envs
         N = self.capacity = max(cfg.max_particles, 1)
-        S = self.num_robot_spheres = max(cfg.max_robot_spheres, 1)
         self.fluid_mode = cfg.liquid == Liquid.FLUID
         self.h = cfg.dt
         self.iterations = max(cfg.fluid.iterations if self.fluid_mode else cfg.proxy_iterations, 1)
@@ -71,6 +70,7 @@ class World:
         self.mug_vel = ti.Vector.field(3, float, shape=B)
         self.mug_omega = ti.Vector.field(3, float, shape=B)
         self.mug_kinematic = ti.field(ti.i32, shape=B)
+        self.mug_placed = ti.field(ti.i32, shape=B)  # set_mug_pose() moved it since a coupler last looked
         self.kin_com = ti.Vector.field(3, float, shape=(B, 2))  # start and target of a kinematic step
         self.kin_quat = ti.Vector.field(4, float, shape=(B, 2))
         self.mug_static_imp = ti.Vector.field(3, float, shape=B)  # sum of static contact impulses P
@@ -101,36 +101,6 @@ class World:
             self.box_height = cfg.box.height
         else:
             self.box_lo, self.box_hi, self.box_height = (0.0, 0.0), (0.0, 0.0), 0.0
-        # robot coupling interface
-        self.rs_pos = ti.Vector.field(3, float, shape=(B, S))
-        self.rs_pos_prev = ti.Vector.field(3, float, shape=(B, S))
-        self.rs_radius = ti.field(float, shape=(B, S))
-        self.rs_w = ti.Matrix.field(3, 3, float, shape=(B, S))  # effective inverse mass tensor [1/kg]
-        self.rs_imp = ti.Vector.field(3, float, shape=(B, S))  # impulse on the sphere, this step
-        self.rs_imp_sub = ti.Vector.field(3, float, shape=(B, S))  # the same, this substep
-        self.rs_mug_normal_imp = ti.field(float, shape=(B, S))
-        self.rs_mug_lin = ti.Vector.field(3, float, shape=(B, S))
-        self.rs_mug_ang = ti.Vector.field(3, float, shape=(B, S))
-        self.rs_static_share = ti.Vector.field(3, float, shape=(B, S))  # passed through to the supports
-        # static-friction anchor of each sphere on the mug: the mug material point (mug frame) the sphere
-        # stuck to; valid while the contact persists and sticks, moved with the slider when it slides
-        self.rs_anchor = ti.Vector.field(3, float, shape=(B, S))
-        self.rs_anchored = ti.field(ti.i32, shape=(B, S))
-        self.rs_anchor_next = ti.Vector.field(3, float, shape=(B, S))  # where it moves at the substep's end
-        self.rs_normal_sub = ti.field(float, shape=(B, S))  # normal impulse from the mug, this substep
-        self.rs_tang_sub = ti.Vector.field(3, float, shape=(B, S))  # tangential impulse from the mug, this substep
-        self.friction_capped = ti.field(ti.i32, shape=B)  # robot-mug friction clamps to the cone, this step
-        self.rs_mu = ti.Vector.field(2, float, shape=B)  # robot-mug Coulomb coefficients (static, dynamic)
-        # where this substep's mug impulses will move the sphere (W P): the articulation realises it in
-        # the next substep; the iterations see it now, so the sphere's share is not corrected twice
-        self.rs_pending = ti.Vector.field(3, float, shape=(B, S))
-        # broad phases, once per substep: the spheres that can reach the particles, and the mug
-        self.rs_near = ti.field(ti.i32, shape=(B, S))
-        self.rs_near_count = ti.field(ti.i32, shape=B)
-        self.rs_mug_near = ti.field(ti.i32, shape=(B, S))
-        self.rs_mug_near_count = ti.field(ti.i32, shape=B)
-        self.p_rs_index = ti.field(ti.i32, shape=(B, N))
-        self.p_rs_imp = ti.Vector.field(3, float, shape=(B, N))
         # health and accounting
         self.blown_up = ti.field(ti.i32, shape=B)
         self.count_in_mug = ti.field(ti.i32, shape=B)
@@ -202,7 +172,7 @@ class World:
         return self.box_lo[0] < p[0] < self.box_hi[0] and self.box_lo[1] < p[1] < self.box_hi[1]
 
     @ti.func
-    def _static_sdf(self, i_env, p, which: ti.template()):
+    def static_sdf(self, i_env, p, which: ti.template()):
         """Static shape number `which` (0 floor, 1 stand, 2 bowl solid): (d, n)."""
         d, n = 1e9, ti.Vector([0.0, 0.0, 1.0])
         if ti.static(which == 0):
@@ -221,12 +191,8 @@ class World:
     def _kernel_begin_step(self):
         for i_env in range(self.num_envs):
             self.mug_static_imp[i_env] = ti.Vector.zero(float, 3)
-            self.friction_capped[i_env] = 0
             self.kin_com[i_env, 0] = self.mug_com[i_env]
             self.kin_quat[i_env, 0] = self.mug_quat[i_env]
-        for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
-            self.rs_imp[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_mug_normal_imp[i_env, i_s] = 0.0
 
     @ti.kernel
     def _kernel_predict(self, alpha: float):
@@ -276,53 +242,13 @@ class World:
                         self.mug_com[i_env] += h * self.mug_vel[i_env]
                         self.mug_quat[i_env] = math3d.quat_integrate(self.mug_quat[i_env], w, h)
 
-    @ti.kernel
-    def _kernel_begin_substep(self):
-        """After the articulation has read last substep's sphere impulses and placed its spheres: clear
-        the substep's records and list, per env, the spheres that can reach the particles' bounding box
-        or the mug's bounding sphere within this substep (the iterations test only those)."""
-        r = self.radius
-        margin = self.broad_margin
-        for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
-            self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_normal_sub[i_env, i_s] = 0.0
-            self.rs_tang_sub[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_mug_lin[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_mug_ang[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_static_share[i_env, i_s] = ti.Vector.zero(float, 3)
-        for i_env in range(self.num_envs):
-            lo = ti.Vector([1e9, 1e9, 1e9])
-            hi = ti.Vector([-1e9, -1e9, -1e9])
-            for i_p in range(self.num_active[i_env]):
-                lo = ti.min(lo, self.x[i_env, i_p])
-                hi = ti.max(hi, self.x[i_env, i_p])
-            lo -= r + margin
-            hi += r + margin
-            n = 0
-            n_mug = 0
-            for i_s in range(self.num_robot_spheres):
-                rs = self.rs_radius[i_env, i_s]
-                p = self.rs_pos[i_env, i_s]
-                if rs > 0 and (p > lo - rs).all() and (p < hi + rs).all():
-                    self.rs_near[i_env, n] = i_s
-                    n += 1
-                if ti.static(self.has_mug):
-                    if rs > 0 and (p - self.mug_com[i_env]).norm() < self.mug_bound + rs + margin:
-                        self.rs_mug_near[i_env, n_mug] = i_s
-                        n_mug += 1
-                    else:
-                        self.rs_anchored[i_env, i_s] = 0  # out of reach: no contact persists
-            self.rs_near_count[i_env] = n
-            self.rs_mug_near_count[i_env] = n_mug
-
     @ti.func
-    def _func_particle_statics(self, i_env, i_p):
+    def func_particle_statics(self, i_env, i_p):
         """Particle i_p vs floor, box walls, bowl stand and bowl (static, full correction to the particle)."""
         r = self.radius
         for which in ti.static(range(3)):
             xi = self.x[i_env, i_p]
-            d, n = self._static_sdf(i_env, xi, which)
+            d, n = self.static_sdf(i_env, xi, which)
             if ti.static(which == 2 and self.has_bowl):
                 if self.side_bowl[i_env, i_p] == 1:
                     b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
@@ -355,7 +281,7 @@ class World:
                 grad = ti.Vector.zero(float, 3)
                 grad_mug = ti.Vector.zero(float, 3)
                 for which in ti.static(range(2)):  # floor, stand
-                    d, n = self._static_sdf(i_env, xi, which)
+                    d, n = self.static_sdf(i_env, xi, which)
                     r_, g_ = self.pbf.wall(d, n)
                     rho += r_
                     grad += g_
@@ -393,7 +319,7 @@ class World:
                         rho += r1 + r2
                         grad += g1 + g2
                     else:
-                        d, n = self._static_sdf(i_env, xi, 2)
+                        d, n = self.static_sdf(i_env, xi, 2)
                         r1, g1 = self.pbf.wall(d, n)
                         rho += r1
                         grad += g1
@@ -401,7 +327,7 @@ class World:
                 self.pbf.boundary_grad[i_env, i_p] = grad
 
     @ti.func
-    def _func_particle_mug(self, i_env, i_p):
+    def func_particle_mug(self, i_env, i_p):
         """Particle i_p vs the mug, two-way: the particle moves now, its impulse on the mug is stored."""
         r = self.radius
         r_in, r_out, height, bottom = self.mug_dims
@@ -435,39 +361,32 @@ class World:
 
     @ti.kernel
     def _kernel_mug_pass(self):
-        """Serial per env, in a fixed order: the particles' impulses on the robot spheres summed; then
-        (with a mug) the particles' and the robot's impulses on the mug summed and applied, and the mug
-        vs the static shapes."""
+        """Serial per env, in a fixed order: the particles' impulses on the mug summed and applied, then
+        the mug vs the static shapes."""
         for i_env in range(self.num_envs):
-            if ti.static(self.cfg.max_robot_spheres > 0):
-                for i_p in range(self.num_active[i_env]):
-                    i_s = self.p_rs_index[i_env, i_p]
-                    if i_s >= 0:
-                        self.rs_imp[i_env, i_s] += self.p_rs_imp[i_env, i_p]
-                        self.rs_imp_sub[i_env, i_s] += self.p_rs_imp[i_env, i_p]
-            if ti.static(self.has_mug):
-                self._func_apply_particle_impulses(i_env)
-                self._func_mug_statics(i_env)
+            if self.mug_kinematic[i_env] == 0:
+                lin, ang = self.func_particle_impulses_on_mug(i_env)
+                self.func_apply_mug_impulse(i_env, lin, ang)
+            self.func_mug_statics(i_env)
 
     @ti.func
-    def _func_apply_particle_impulses(self, i_env):
-        """Sum the particles' and robot spheres' impulses on the mug (fixed order) and apply them."""
-        if self.mug_kinematic[i_env] == 0:
-            lin = ti.Vector.zero(float, 3)
-            ang = ti.Vector.zero(float, 3)
-            for i_p in range(self.num_active[i_env]):
-                lin += self.p_imp_lin[i_env, i_p]
-                ang += self.p_imp_ang[i_env, i_p]
-            for k in range(self.rs_mug_near_count[i_env]):
-                i_s = self.rs_mug_near[i_env, k]
-                lin += self.rs_mug_lin[i_env, i_s]
-                ang += self.rs_mug_ang[i_env, i_s]
-                self.mug_static_imp[i_env] += self.rs_static_share[i_env, i_s]
-            inv_i = self._mug_inv_inertia_world(self._mug_rot(i_env))
-            self._apply_mug_impulse(i_env, lin, ang, inv_i)
+    def func_particle_impulses_on_mug(self, i_env):
+        """(linear, angular) sums of this iteration's particle impulses on the mug, in particle order."""
+        lin = ti.Vector.zero(float, 3)
+        ang = ti.Vector.zero(float, 3)
+        for i_p in range(self.num_active[i_env]):
+            lin += self.p_imp_lin[i_env, i_p]
+            ang += self.p_imp_ang[i_env, i_p]
+        return lin, ang
 
     @ti.func
-    def _func_mug_statics(self, i_env):
+    def func_apply_mug_impulse(self, i_env, lin, ang):
+        """Apply a summed impulse (P, sum r x P) to the mug at its current orientation."""
+        inv_i = self._mug_inv_inertia_world(self._mug_rot(i_env))
+        self._apply_mug_impulse(i_env, lin, ang, inv_i)
+
+    @ti.func
+    def func_mug_statics(self, i_env):
         """Mug rim points vs floor, stand and bowl (one env, serial).
 
         Normal: Jacobi over the penetrating points, averaged. Friction: one patch per static shape, at the
@@ -487,12 +406,12 @@ class World:
                 rot = self._mug_rot(i_env)
                 inv_i = self._mug_inv_inertia_world(rot)
                 # broad phase: the shape's distance from the COM bounds every rim point's (exact SDFs)
-                d_com, _ = self._static_sdf(i_env, self.mug_com[i_env], which)
+                d_com, _ = self.static_sdf(i_env, self.mug_com[i_env], which)
                 num_points = self.num_mug_points if d_com < self.mug_bound else 0
                 for k in range(num_points):
                     arm = rot @ self.mug_points[k]
                     p = self.mug_com[i_env] + arm
-                    d, n = self._static_sdf(i_env, p, which)
+                    d, n = self.static_sdf(i_env, p, which)
                     if d < 0:
                         dl = -d / self._mug_w(i_env, arm, n, inv_i)
                         lin += dl * n
@@ -531,167 +450,19 @@ class World:
             self.mug_support[i_env] = acc.normalized()
 
     @ti.kernel
-    def _kernel_robot_contacts(self):
-        """Robot spheres vs mug (two-way through the spheres' effective inverse mass).
-
-        Friction is anchored: while a contact sticks, the tangential displacement is measured from the
-        mug material point the sphere first touched, not only over this substep, so a residual slip the
-        split (mug / finger) correction leaves behind is taken up later instead of accumulating as creep.
-        Coulomb holds for the substep as a whole: the tangential impulse accumulated over the iterations
-        is clamped to mu x the accumulated normal impulse (as Box2D / PhysX accumulate impulses; Müller
-        et al. 2020, Sec. 3.5): stick while |P_t| <= mu_s P_n, else |P_t| = mu_k P_n and the anchor
-        moves with the slider. Each clamp is counted in `friction_capped[env]`.
-        """
-        r_in, r_out, height, bottom = self.mug_dims
-        for i_env, k_near in ti.ndrange(self.num_envs, self.num_robot_spheres):
-            if k_near >= self.rs_mug_near_count[i_env]:
-                continue
-            i_s = self.rs_mug_near[i_env, k_near]
-            mu_s, mu_k = self.rs_mu[i_env][0], self.rs_mu[i_env][1]
-            share = ti.Vector.zero(float, 3)
-            lin = ti.Vector.zero(float, 3)
-            ang = ti.Vector.zero(float, 3)
-            rs = self.rs_radius[i_env, i_s]
-            touching = False
-            if ti.static(self.has_mug) and rs > 0:
-                rot = self._mug_rot(i_env)
-                ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
-                d, n = sdf.cup_sdf(self._to_mug(i_env, ps, rot), r_in, r_out, height, bottom)
-                # an anchor outlives a contact the last correction just resolved (d a hair above rs)
-                touching = d < rs + self.cfg.friction_anchor_margin
-                if d < rs:
-                    nw = rot @ n
-                    pc = ps - d * nw
-                    arm = pc - self.mug_com[i_env]
-                    inv_i = self._mug_inv_inertia_world(rot)
-                    w_m = self._mug_w(i_env, arm, nw, inv_i)
-                    # shock propagation: a mug held by the floor (or the stand, the bowl) cannot give way
-                    # into it. Pushed along -n against a support of normal n_f, within the support's
-                    # friction cone (tan < mu) it is pinned (w = 0); beyond, it slides as a body on a
-                    # plane, w (1 - (n . n_f)^2). The sphere takes what the mug cannot
-                    c_f = nw.dot(self.mug_support[i_env])
-                    if ti.static(self.cfg.shock_propagation) and c_f > 0:
-                        s_f = ti.sqrt(ti.max(1.0 - c_f * c_f, 0.0))
-                        if s_f <= self.cfg.static_friction * c_f:
-                            w_m = 0.0
-                        else:
-                            w_m *= s_f * s_f
-                    w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
-                    if w_m + w_s > 0:
-                        dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self._mug_point_prev(i_env, pc, rot))
-                        # the overlap the approach made this substep, and at most max_depenetration_speed
-                        # * h more per iteration: a deep overlap (a finger at its stop) resolves over
-                        # substeps without launching the mug, a fast link pushes the mug, never through it
-                        allowed = self.cfg.max_depenetration_speed * self.h + ti.max(-dp.dot(nw), 0.0)
-                        depth = rs - d
-                        dlam = ti.min(depth, allowed) / (w_m + w_s)
-                        # where the sphere stuck on the mug: the anchor, or (a new contact) where the
-                        # contact point was on the mug at the start of this substep
-                        pa = pc - (dp - dp.dot(nw) * nw)
-                        if self.rs_anchored[i_env, i_s] == 1:
-                            pa = self.mug_com[i_env] + rot @ self.rs_anchor[i_env, i_s]
-                        dpt = (pc - pa) - (pc - pa).dot(nw) * nw
-                        t = dpt.norm()
-                        self.rs_normal_sub[i_env, i_s] += dlam
-                        acc_n = self.rs_normal_sub[i_env, i_s]
-                        imp_t = ti.Vector.zero(float, 3)  # tangential impulse on the sphere, this iteration
-                        rest = ti.Vector.zero(float, 3)  # the slip the contact keeps (sliding)
-                        tdir = dpt / ti.max(t, 1e-12)
-                        w_t = self._mug_w(i_env, arm, tdir, inv_i) + tdir.dot(self.rs_w[i_env, i_s] @ tdir)
-                        if t > 1e-12 and w_t > 0:
-                            # the substep's tangential impulse if this iteration cancelled the slip
-                            # (through the tangential effective mass), clamped to the Coulomb cone of the
-                            # substep's accumulated normal impulse
-                            acc_t = self.rs_tang_sub[i_env, i_s]
-                            acc_t -= acc_t.dot(nw) * nw
-                            total = acc_t - dpt / w_t
-                            c = total.norm()
-                            if c > mu_s * acc_n:
-                                total *= mu_k * acc_n / c
-                                self.friction_capped[i_env] += 1
-                            imp_t = total - acc_t
-                            self.rs_tang_sub[i_env, i_s] = total
-                            rest = dpt + w_t * imp_t
-                            rest -= rest.dot(nw) * nw
-                        # the anchor holds through the substep's iterations (each adds to the substep's
-                        # friction as its normal impulse grows); a sliding contact's anchor then moves
-                        # with the slider, at the end of the substep
-                        if self.rs_anchored[i_env, i_s] == 0:
-                            self.rs_anchor[i_env, i_s] = rot.transpose() @ (pa - self.mug_com[i_env])
-                            self.rs_anchored[i_env, i_s] = 1
-                        self.rs_anchor_next[i_env, i_s] = rot.transpose() @ (pa + rest - self.mug_com[i_env])
-                        imp = dlam * nw + imp_t  # on the sphere
-                        lin = -imp
-                        if ti.static(self.cfg.shock_propagation) and c_f > 0:
-                            # the supports take the part of the reaction that pushes the mug into them
-                            # and, up to mu_s times that, its part along them (their friction): the
-                            # mobility above passed it through the mug; booked as the supports' impulse
-                            n_f = self.mug_support[i_env]
-                            into = ti.max(-lin.dot(n_f), 0.0)
-                            along = lin - lin.dot(n_f) * n_f
-                            a = along.norm()
-                            held = ti.min(a, self.cfg.static_friction * into)
-                            share = into * n_f - along * (held / ti.max(a, 1e-12))
-                            lin += share
-                        ang = arm.cross(lin)
-                        self.rs_imp[i_env, i_s] += imp
-                        self.rs_imp_sub[i_env, i_s] += imp
-                        self.rs_mug_normal_imp[i_env, i_s] += dlam
-                        self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp
-            if not touching:
-                self.rs_anchored[i_env, i_s] = 0
-            self.rs_mug_lin[i_env, i_s] = lin
-            self.rs_mug_ang[i_env, i_s] = ang
-            self.rs_static_share[i_env, i_s] = share
-
-    @ti.func
-    def _func_robot_particle(self, i_env, i_p):
-        """Particle i_p pushed out of robot spheres; its impulse is kept (summed per env in order later).
-
-        Only the spheres the substep's broad phase listed as reaching the particles are tested.
-        """
-        r = self.radius
-        best = -1
-        imp = ti.Vector.zero(float, 3)
-        xi = self.x[i_env, i_p]
-        w_p = 1.0 / self.particle_mass[i_env]
-        for k in range(self.rs_near_count[i_env]):
-            i_s = self.rs_near[i_env, k]
-            rs = self.rs_radius[i_env, i_s]
-            if rs > 0:
-                dvec = xi - self.rs_pos[i_env, i_s]
-                dist = dvec.norm()
-                if 1e-9 < dist < r + rs:
-                    n = dvec / dist
-                    w_s = n.dot(self.rs_w[i_env, i_s] @ n)
-                    dlam = (r + rs - dist) / (w_p + w_s)
-                    xi += w_p * dlam * n
-                    imp = -dlam * n
-                    best = i_s
-        self.x[i_env, i_p] = xi
-        self.p_rs_index[i_env, i_p] = best
-        self.p_rs_imp[i_env, i_p] = imp
-
-    @ti.kernel
     def _kernel_particle_pass(self, dx: ti.template()):
         """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction dx, the static shapes,
-        the robot spheres, the mug (two-way). Each stage reads only this particle and bodies that
-        none of them moves, so one launch does what four did."""
+        the mug (two-way). Each stage reads only this particle and bodies that none of them moves, so
+        one launch does what three did."""
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < self.num_active[i_env]:
                 self.x[i_env, i_p] += dx[i_env, i_p]
-                self._func_particle_statics(i_env, i_p)
-                if ti.static(self.cfg.max_robot_spheres > 0):
-                    self._func_robot_particle(i_env, i_p)
+                self.func_particle_statics(i_env, i_p)
                 if ti.static(self.has_mug):
-                    self._func_particle_mug(i_env, i_p)
-            else:
-                if ti.static(self.cfg.max_robot_spheres > 0):
-                    self.p_rs_index[i_env, i_p] = -1
-                    self.p_rs_imp[i_env, i_p] = ti.Vector.zero(float, 3)
-                if ti.static(self.has_mug):
-                    self.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
-                    self.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
+                    self.func_particle_mug(i_env, i_p)
+            elif ti.static(self.has_mug):
+                self.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
+                self.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
 
     @ti.kernel
     def _kernel_velocities(self):
@@ -710,10 +481,6 @@ class World:
                     self.mug_vel[i_env] = (self.mug_com[i_env] - self.mug_com_prev[i_env]) * inv_h
                     self.mug_omega[i_env] = math3d.quat_angular_velocity(
                         self.mug_quat[i_env], self.mug_quat_prev[i_env], self.h)
-        for i_env, i_s in ti.ndrange(self.num_envs, self.num_robot_spheres):
-            self.rs_pos_prev[i_env, i_s] = self.rs_pos[i_env, i_s]
-            if self.rs_anchored[i_env, i_s] == 1:
-                self.rs_anchor[i_env, i_s] = self.rs_anchor_next[i_env, i_s]
 
     @ti.kernel
     def _kernel_end_step(self, inv_force_scale: float):
@@ -752,37 +519,51 @@ class World:
                         ti.atomic_add(self.count_in_bowl[i_env], 1)
 
     # ================================================================== stepping
-    def step(self, substep_callback=None, post_solve_callback=None) -> None:
-        """Advance every env by ctrl_dt. `substep_callback(k)` may move the robot spheres before substep k's
-        solve, `post_solve_callback(k)` after it (before the velocities): the robot answers what the
-        world's bodies could not take (a mug pinned against the floor)."""
-        n_sub = self.cfg.substeps
+    def begin_step(self) -> None:
+        """Stage: clear the step's records (static impulses on the mug; a kinematic mug's start pose)."""
         self._kernel_begin_step()
-        for k in range(n_sub):
-            self._kernel_predict((k + 1) / n_sub)
-            if substep_callback is not None:
-                substep_callback(k)
-            if self.cfg.max_robot_spheres > 0:
-                self._kernel_begin_substep()
-            self.grid.build(self.x, self.num_active)
-            for _ in range(self.iterations):
-                if self.fluid_mode:
-                    self._kernel_boundary_density()
-                    self.pbf.solve_density(self.x, self.num_active, self.grid, apply=False)
-                else:
-                    self.proxy.solve_contacts(self.x, self.x_prev, self.num_active, self.grid, apply=False)
-                self._kernel_particle_pass(self.pbf.dx if self.fluid_mode else self.proxy.dx)
-                if self.cfg.max_robot_spheres > 0 and self.has_mug:
-                    self._kernel_robot_contacts()
-                if self.has_mug or self.cfg.max_robot_spheres > 0:
-                    self._kernel_mug_pass()
-            if post_solve_callback is not None:
-                post_solve_callback(k)
-            self._kernel_velocities()
-            if self.fluid_mode and self.cfg.fluid.xsph_c > 0:
-                self.pbf.xsph(self.x, self.v, self.num_active, self.grid)
-        self._kernel_end_step(1.0 / (self.h * self.h * n_sub))
+
+    def predict(self, k: int) -> None:
+        """Stage: substep k's prediction (gravity, symplectic Euler; a kinematic mug interpolated)."""
+        self._kernel_predict((k + 1) / self.cfg.substeps)
+
+    def build_neighbours(self) -> None:
+        """Stage: the liquid's neighbour lists for this substep."""
+        self.grid.build(self.x, self.num_active)
+
+    def solve_liquid(self):
+        """Stage: the liquid's own constraint (PBF density with the walls' share, or proxy contacts),
+        Jacobi; returns the correction field dx, applied by the particle pass."""
+        if self.fluid_mode:
+            self._kernel_boundary_density()
+            self.pbf.solve_density(self.x, self.num_active, self.grid, apply=False)
+            return self.pbf.dx
+        self.proxy.solve_contacts(self.x, self.x_prev, self.num_active, self.grid, apply=False)
+        return self.proxy.dx
+
+    def velocities(self) -> None:
+        """Stage: velocities from the substep's positions, then XSPH viscosity (fluid)."""
+        self._kernel_velocities()
+        if self.fluid_mode and self.cfg.fluid.xsph_c > 0:
+            self.pbf.xsph(self.x, self.v, self.num_active, self.grid)
+
+    def end_step(self) -> None:
+        """Stage: mean static force on the mug, health check, liquid accounting; the clock."""
+        self._kernel_end_step(1.0 / (self.h * self.h * self.cfg.substeps))
         self.time += self.cfg.ctrl_dt
+
+    def step(self) -> None:
+        """Advance every env by ctrl_dt: the world alone (no driven spheres; with them, Coupler.step)."""
+        self.begin_step()
+        for k in range(self.cfg.substeps):
+            self.predict(k)
+            self.build_neighbours()
+            for _ in range(self.iterations):
+                self._kernel_particle_pass(self.solve_liquid())
+                if self.has_mug:
+                    self._kernel_mug_pass()
+            self.velocities()
+        self.end_step()
 
     # ================================================================== state in / out
     def _init_state(self) -> None:
@@ -795,7 +576,6 @@ class World:
         mass = self.pbf.mass if self.fluid_mode else 0.01  # proxies: set_particles(mass=...)
         self.particle_mass.from_numpy(np.full(B, mass, np.float32))
         self.set_floor_tilt(None, self.cfg.floor_tilt)
-        self.set_robot_friction(None, self.cfg.static_friction, self.cfg.dynamic_friction)
 
     @ti.kernel
     def _kernel_set_particles(self, ids: ti.types.ndarray(), pos: ti.types.ndarray(), vel: ti.types.ndarray(),
@@ -834,11 +614,7 @@ class World:
             self.kin_com[i_env, 1] = com
             self.kin_quat[i_env, 1] = q
             self.blown_up[i_env] = 0
-            for i_s in range(self.num_robot_spheres):
-                self.rs_anchored[i_env, i_s] = 0  # the mug was moved: no contact persists,
-                self.rs_mug_normal_imp[i_env, i_s] = 0.0  # nor its record (the touch observation),
-                self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)  # nor the impulse the robot feels next
-                self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.mug_placed[i_env] = 1  # a coupler drops the contacts it had with the mug
 
     @ti.kernel
     def _kernel_set_kinematic_target(self, ids: ti.types.ndarray(), pos: ti.types.ndarray(), quat: ti.types.ndarray()):
@@ -916,18 +692,6 @@ class World:
         n[ids] = np.stack([np.sin(t), np.zeros_like(t), np.cos(t)], axis=1)
         self.floor_normal.from_numpy(n.astype(np.float32))
 
-    def set_robot_friction(self, env_ids, static: float | np.ndarray, dynamic: float | np.ndarray) -> None:
-        """Coulomb coefficients of the robot's contacts with the mug, per env (default: the config's
-        static_friction / dynamic_friction); e.g. for friction randomisation."""
-        ids = self._ids(env_ids)
-        mu_s = np.broadcast_to(np.asarray(static, float), (len(ids),))
-        mu_k = np.broadcast_to(np.asarray(dynamic, float), (len(ids),))
-        if np.any(mu_k < 0) or np.any(mu_k > mu_s) or not np.all(np.isfinite(mu_s)):
-            raise ValueError(f"need 0 <= dynamic <= static friction, got static {mu_s}, dynamic {mu_k}")
-        mu = self.rs_mu.to_numpy()
-        mu[ids] = np.stack([mu_s, mu_k], axis=1)
-        self.rs_mu.from_numpy(mu.astype(np.float32))
-
     def set_bowl_position(self, env_ids, xy) -> None:
         """Centre of the bowl's stand on the floor [m] (x, y)."""
         ids = self._ids(env_ids)
@@ -977,11 +741,6 @@ class World:
     def blown_up_envs(self) -> np.ndarray:
         """Bool (num_envs,): envs whose state went non-finite, out of bounds or too fast (frozen)."""
         return self.blown_up.to_numpy().astype(bool)
-
-    def friction_cap_count(self) -> np.ndarray:
-        """Per env: how often, over the last step, a robot-mug contact's friction met the Coulomb cone
-        (contact-iterations; the contact slid there), (num_envs,) int."""
-        return self.friction_capped.to_numpy()
 
     def neighbour_overflow(self) -> np.ndarray:
         """Neighbours dropped at the last substep per env because a list was full (0 when healthy)."""

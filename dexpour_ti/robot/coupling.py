@@ -1,6 +1,7 @@
-"""The robot in the world: the articulation exchanges contacts with the particle world every substep.
+"""The robot in the world: the coupler whose spheres the articulation drives (see physics/coupler.py
+for the step's stages; here the two that are the robot's).
 
-Per substep (from the world's substep hook, after the world's prediction):
+`drive`, per substep after the world's prediction:
   1. contact torques tau_c = sum_s J_s^T f_s from the impulses the world applied to the robot's
      spheres in the previous substep (f_s = P_s / h^2);
   2. the articulation steps (PD drives + gravity feed-forward + tau_c, implicit, effort-limited);
@@ -8,7 +9,9 @@ Per substep (from the world's substep hook, after the world's prediction):
      the articulation's own (implicit) mass matrix: the arm rests on the floor, never passes through;
   4. the spheres' new centres and effective inverse masses W = J A^-1 J^T (A^-1 block-diagonal: the
      arm's 7 x 7 block with the hand locked, each finger's 4 x 4 with its joints on a stop locked) go
-     to the world, which solves its contacts with them: a pinned mug stops the arm by an impulse;
+     to the solve, which shares each contact impulse between the mug and the sphere: a pinned mug
+     stops the arm by an impulse;
+`after_solve`:
   5. fallback, counted (`yield_count`): after the world's solve, a sphere still overlapping the mug by
      more than 1 mm met a mug that could not move away; the robot yields that overlap in joint space,
      as for the floor (step 3). Off with `mug_yield=False`.
@@ -19,6 +22,8 @@ back on the fingers and the arm; nothing attaches the mug to the hand.
 import numpy as np
 import taichi as ti
 
+from dexpour_ti.physics.config import CouplerConfig
+from dexpour_ti.physics.coupler import Coupler
 from dexpour_ti.physics.world import World
 from dexpour_ti.robot import constants
 from dexpour_ti.robot.dynamics import ArticulationDynamics, cholesky_factor, cholesky_solve
@@ -36,14 +41,12 @@ STOP_LOCK = 1.0e6
 
 
 @ti.data_oriented
-class RobotInWorld:
+class RobotInWorld(Coupler):
     """A `World` with the Franka + Allegro articulation coupled to it (one robot per env)."""
 
     def __init__(self, world: World, model: RobotModel, *, gravity_compensation: bool = True,
-                 mug_yield: bool = True) -> None:
-        if world.cfg.max_robot_spheres < model.num_spheres:
-            raise ValueError(f"the world needs max_robot_spheres >= {model.num_spheres}")
-        self.world = world
+                 mug_yield: bool = True, cfg: CouplerConfig | None = None) -> None:
+        super().__init__(world, model.num_spheres, cfg)
         self.model = model
         self.num_envs = B = world.num_envs
         self.dyn = ArticulationDynamics(model, B, gravity=world.cfg.gravity)
@@ -82,9 +85,7 @@ class RobotInWorld:
         self.jn = ti.field(ti.f64, shape=(B, D))
         tips = [int(np.flatnonzero(model.sphere_link == model.link_index(t))[0]) for t in constants.FINGERTIP_LINKS]
         self.tip_spheres = np.array(tips)
-        radii = np.zeros((B, world.num_robot_spheres), np.float32)  # spheres beyond the robot's stay off
-        radii[:, :S] = model.sphere_radius
-        world.rs_radius.from_numpy(radii)
+        self.rs_radius.from_numpy(np.broadcast_to(model.sphere_radius.astype(np.float32), (B, S)).copy())
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
@@ -97,7 +98,7 @@ class RobotInWorld:
         for i_env in range(self.num_envs):
             n = 0
             for i_s in range(self.num_spheres):
-                if self.world.rs_imp_sub[i_env, i_s].norm_sqr() > 0:
+                if self.rs_imp_sub[i_env, i_s].norm_sqr() > 0:
                     self.contact_list[i_env, n] = i_s
                     n += 1
             self.contact_count[i_env] = n
@@ -109,7 +110,7 @@ class RobotInWorld:
             for k in range(self.contact_count[i_env]):
                 i_s = self.contact_list[i_env, k]
                 if self.kin.ancestor[self.kin.sphere_link[i_s], i_d] == 1:
-                    f = ti.cast(self.world.rs_imp_sub[i_env, i_s], ti.f64) * inv_h2
+                    f = ti.cast(self.rs_imp_sub[i_env, i_s], ti.f64) * inv_h2
                     m += (self.kin.sphere_pos[i_env, i_s] - o).cross(f)
             self.dyn.tau_ff[i_env, i_d] = self.tau_gravity[i_env, i_d] + axis.dot(m)
             self.tau_contact[i_env, i_d] += axis.dot(m)
@@ -119,9 +120,9 @@ class RobotInWorld:
     def _shape_distance(self, i_env, p, which):
         """(d, n) of world point p to shape `which`: 0 floor, 1 the bowl's stand, 2 the mug. A runtime
         switch, not a template: each caller inlines the projection once (Taichi's compile time)."""
-        d, n = self.world._static_sdf(i_env, p, 0)
+        d, n = self.world.static_sdf(i_env, p, 0)
         if which == 1:
-            d, n = self.world._static_sdf(i_env, p, 1)
+            d, n = self.world.static_sdf(i_env, p, 1)
         elif which == 2:
             d, n = self.world.mug_distance(i_env, p)
         return d, n
@@ -197,8 +198,8 @@ class RobotInWorld:
             if ti.static(self.world.has_mug) and self.world.blown_up[i_env] == 0:
                 hit = 0
                 # the mug (shape 2), only the spheres the world's broad phase found near it
-                for k in range(self.world.rs_mug_near_count[i_env]):
-                    i_s = self.world.rs_mug_near[i_env, k]
+                for k in range(self.rs_mug_near_count[i_env]):
+                    i_s = self.rs_mug_near[i_env, k]
                     if self.sphere_is_base[i_s] == 0:
                         hit += self._project_out(i_env, i_s, 2, tol, h)
                 # then, only if the robot moved: floor (0) and stand (1)
@@ -208,7 +209,7 @@ class RobotInWorld:
                 if hit > 0:
                     self.yields[i_env] += hit
                     for i_s in range(self.num_spheres):
-                        self.world.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
+                        self.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
 
     @ti.func
     def _func_jacobian_column(self, i_env, j, p):
@@ -260,7 +261,7 @@ class RobotInWorld:
             self.finger_minv[i_env, f] = m.inverse()
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
             p = self.kin.sphere_pos[i_env, i_s]
-            self.world.rs_pos[i_env, i_s] = ti.cast(p, ti.f32)
+            self.rs_pos[i_env, i_s] = ti.cast(p, ti.f32)
             w = ti.Matrix.zero(ti.f64, 3, 3)
             i_l = self.kin.sphere_link[i_s]
             jac_a = ti.Matrix.zero(ti.f64, 3, NA)
@@ -283,12 +284,12 @@ class RobotInWorld:
                         for k in ti.static(range(3)):
                             jac[k, a] = col[k]
                 w += jac @ self.finger_minv[i_env, f] @ jac.transpose()
-            self.world.rs_w[i_env, i_s] = ti.cast(w, ti.f32)
+            self.rs_w[i_env, i_s] = ti.cast(w, ti.f32)
 
     @ti.kernel
     def _kernel_sync_prev(self):
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
-            self.world.rs_pos_prev[i_env, i_s] = self.world.rs_pos[i_env, i_s]
+            self.rs_pos_prev[i_env, i_s] = self.rs_pos[i_env, i_s]
 
     # ------------------------------------------------------------------ python API
     def reset(self, q: np.ndarray, qd: np.ndarray | None = None, targets: np.ndarray | None = None) -> None:
@@ -305,7 +306,7 @@ class RobotInWorld:
         """Joint position targets [rad], (num_envs, 23), clipped to the limits."""
         self.dyn.set_targets(target)
 
-    def _substep(self, k: int) -> None:
+    def drive(self, k: int) -> None:
         # the kinematics are current here (the previous substep's, or step()'s, forward pass)
         self._kernel_contact_torques(1.0 / (self.h * self.h))
         self.dyn.step(self.h, forward=False)
@@ -313,7 +314,7 @@ class RobotInWorld:
         self._kernel_floor(self.h)  # keeps the kinematics current for the envs it moves
         self._kernel_write_spheres(self.h)
 
-    def _post_solve(self, k: int) -> None:
+    def after_solve(self, k: int) -> None:
         if self.mug_yield:
             self._kernel_guard(self.h, MUG_OVERLAP_TOLERANCE)
 
@@ -328,7 +329,7 @@ class RobotInWorld:
             self.tau_gravity.copy_from(self.dyn.tau)
         else:
             self.kin._kernel_forward()
-        self.world.step(substep_callback=self._substep, post_solve_callback=self._post_solve)
+        super().step()
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.dyn.state()
@@ -357,7 +358,7 @@ class RobotInWorld:
         """Mean contact with the mug over the last step: fingertip normal force [N] (num_envs, 4), its
         flag, and per sphere-carrying link whether any of its spheres touched the mug."""
         scale = 1.0 / (self.h * self.h * self.world.cfg.substeps)
-        normal = self.world.rs_mug_normal_imp.to_numpy()[:, : self.num_spheres] * scale
+        normal = self.mug_normal_impulses() * scale
         tip = normal[:, self.tip_spheres]
         links = np.unique(self.model.sphere_link)
         per_link = np.stack([(normal[:, self.model.sphere_link == link] > 0).any(axis=1) for link in links], axis=1)

@@ -98,8 +98,7 @@ def build_scene(num_envs: int, liquid: Liquid | str, *, fill: float = 0.7, num_p
         raise ValueError(f"capacity {capacity} is below the {len(points)} particles of the fill")
     model = load_model() if robot else None
     cfg = WorldConfig(num_envs=num_envs, max_particles=capacity, liquid=liquid, particle_spacing=spacing,
-                      proxy_radius=proxy_radius, mug=mug, bowl=BowlGeometry() if bowl_xy is not None else None,
-                      max_robot_spheres=model.num_spheres if robot else 0)
+                      proxy_radius=proxy_radius, mug=mug, bowl=BowlGeometry() if bowl_xy is not None else None)
     world = World(cfg)
     if bowl_xy is not None:
         world.set_bowl_position(None, bowl_xy)

@@ -1,7 +1,7 @@
 """Coulomb friction of a pinch: two force-driven jaws squeeze a filled mug in the air with a known
 force N each; the mug slips if and only if 2 mu N < (mug + liquid) g.
 
-The jaws are robot spheres of the world's coupling interface with mass only along the squeeze axis
+The jaws are the driven spheres of a coupler with mass only along the squeeze axis
 (effective inverse mass diag(1/m, 0, 0): held in y and z, free to press in x), integrated here as
 XPBD particles: each substep the impulse the world gave them moves them, then the squeeze force
 drives them on. Coulomb must hold for the substep as a whole, not per constraint iteration:
@@ -16,6 +16,7 @@ import numpy as np
 
 from dexpour_ti.physics import scene
 from dexpour_ti.physics.config import Liquid, MugGeometry, WorldConfig
+from dexpour_ti.physics.coupler import Coupler
 from dexpour_ti.physics.world import World
 
 SQUEEZE = 5.0  # [N] per jaw
@@ -26,6 +27,36 @@ RATIOS = np.array([0.7, 0.8, 0.9, 1.1, 1.25, 2.0])  # mu / mu at the slip thresh
 SECONDS = 0.25
 
 
+class Jaws(Coupler):
+    """Two jaws at the mug's COM height on either side along x, each pushed inwards by SQUEEZE."""
+
+    def __init__(self, world: World, x_start: np.ndarray, z: float) -> None:
+        super().__init__(world, 2)
+        B = world.num_envs
+        self.side = np.array([-1.0, 1.0])  # jaw 0 on the -x side pushes +x, jaw 1 the reverse
+        self.z = z
+        self.x_start, self.x_pred = x_start.copy(), x_start.copy()
+        self.rs_radius.from_numpy(np.full((B, 2), JAW_RADIUS, np.float32))
+        w = np.zeros((B, 2, 3, 3), np.float32)
+        w[:, :, 0, 0] = 1.0 / JAW_MASS
+        self.rs_w.from_numpy(w)
+        self._place()
+
+    def _place(self) -> None:
+        for field, x in ((self.rs_pos, self.x_pred), (self.rs_pos_prev, self.x_start)):
+            p = np.zeros((*x.shape, 3), np.float32)
+            p[..., 0], p[..., 2] = x, self.z
+            field.from_numpy(p)
+
+    def drive(self, k: int) -> None:
+        h = self.world.h
+        imp = self.rs_imp_sub.to_numpy()[..., 0]  # what the world pushed on each jaw last substep
+        x_solved = self.x_pred + imp / JAW_MASS
+        v = (x_solved - self.x_start) / h + h * (-self.side) * SQUEEZE / JAW_MASS
+        self.x_start, self.x_pred = x_solved, x_solved + h * v
+        self._place()
+
+
 def test_pinch_slips_iff_two_mu_n_is_below_the_weight():
     mug = MugGeometry()
     total_mass = mug.mass_properties()[0] + 4 * PROXY_MASS
@@ -34,48 +65,22 @@ def test_pinch_slips_iff_two_mu_n_is_below_the_weight():
     mu = RATIOS * mu_threshold
     B = len(RATIOS)
     cfg = WorldConfig(num_envs=B, max_particles=4, liquid=Liquid.PROXY, proxy_radius=0.01, mug=mug,
-                      max_robot_spheres=2, gravity=(0.0, 0.0, -g))
+                      gravity=(0.0, 0.0, -g))
     world = World(cfg)
-    world.set_robot_friction(None, mu, mu)
     base = np.array([0.0, 0.0, 0.3])
     world.set_mug_pose(None, base)
     pts = scene.mug_to_world(scene.place_spheres(mug, 4, 0.01), base)
     world.set_particles(None, np.broadcast_to(pts, (B, *pts.shape)), mass=PROXY_MASS)
-    z_com = base[2] + world.mug_com_height
-    side = np.array([-1.0, 1.0])  # jaw 0 on the -x side pushes +x, jaw 1 the reverse
-    x_start = side * (mug.outer_radius + JAW_RADIUS)  # touching
-    x_start = np.broadcast_to(x_start, (B, 2)).copy()
-    x_pred = x_start.copy()
-    v = np.zeros((B, 2))
-    world.rs_radius.from_numpy(np.full((B, 2), JAW_RADIUS, np.float32))
-    w = np.zeros((B, 2, 3, 3), np.float32)
-    w[:, :, 0, 0] = 1.0 / JAW_MASS
-    world.rs_w.from_numpy(w)
+    x_start = np.broadcast_to(np.array([-1.0, 1.0]) * (mug.outer_radius + JAW_RADIUS), (B, 2))  # touching
+    jaws = Jaws(world, x_start, base[2] + world.mug_com_height)
+    jaws.set_friction(None, mu, mu)
     h = cfg.dt
-
-    def place(pos_x: np.ndarray) -> np.ndarray:
-        p = np.zeros((B, 2, 3), np.float32)
-        p[..., 0], p[..., 2] = pos_x, z_com
-        return p
-
-    world.rs_pos.from_numpy(place(x_pred))
-    world.rs_pos_prev.from_numpy(place(x_start))
-
-    def jaws(k: int) -> None:
-        nonlocal x_start, x_pred, v
-        imp = world.rs_imp_sub.to_numpy()[..., 0]  # what the world pushed on each jaw last substep
-        x_solved = x_pred + imp / JAW_MASS
-        v = (x_solved - x_start) / h + h * (-side) * SQUEEZE / JAW_MASS
-        x_start, x_pred = x_solved, x_solved + h * v
-        world.rs_pos.from_numpy(place(x_pred))
-        world.rs_pos_prev.from_numpy(place(x_start))
-
     z0 = world.mug_pose()[0][:, 2].copy()
     steps = round(SECONDS / cfg.ctrl_dt)
     squeeze = np.zeros(B)
     for _ in range(steps):
-        world.step(substep_callback=jaws)
-        squeeze += world.rs_imp.to_numpy()[:, 0, 0] / (h * h * cfg.substeps * steps)  # mean push on jaw 0 [N]
+        jaws.step()
+        squeeze += jaws.sphere_impulses()[:, 0, 0] / (h * h * cfg.substeps * steps)  # mean push on jaw 0 [N]
     drop = z0 - world.mug_pose()[0][:, 2]
     t = steps * cfg.ctrl_dt
     # sliding under kinetic friction mu N from each jaw: the analytic fall

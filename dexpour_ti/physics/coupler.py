@@ -1,0 +1,384 @@
+"""Collision spheres driven by an outside body (the robot's links, a test's jaws), coupled two-way to
+the world's mug and particles. The coupler owns the spheres' state and every contact they make, and
+its `step` lists the control step's stages in order, the world's and its own. Design: docs/physics.md.
+
+The body that drives the spheres (a subclass) implements two stages: `drive(k)` places the spheres
+for substep k (centres and effective inverse masses W = J A^-1 J^T) after reading the impulses the
+world gave them in the previous substep, and `after_solve(k)` answers what the iterations left. Per
+substep, each sphere near the mug is one contact of the solve: its normal impulse is shared between the
+mug's and the sphere's inverse masses, its friction anchored on the mug and Coulomb-clamped over
+the substep; each particle is pushed out of the spheres with its reaction kept per sphere. All sums
+run in a fixed order (deterministic on the CPU).
+"""
+
+import numpy as np
+import taichi as ti
+
+from dexpour_ti.physics import sdf
+from dexpour_ti.physics.config import CouplerConfig
+from dexpour_ti.physics.world import World
+
+
+@ti.data_oriented
+class Coupler:
+    """`num_spheres` driven spheres per env in `world`; subclasses drive them (see the module doc)."""
+
+    def __init__(self, world: World, num_spheres: int, cfg: CouplerConfig | None = None) -> None:
+        if num_spheres < 1:
+            raise ValueError(f"a coupler needs at least one sphere, got {num_spheres}")
+        self.world = world
+        self.cfg = CouplerConfig() if cfg is None else cfg
+        B, N = world.num_envs, world.capacity
+        S = self.num_spheres = num_spheres
+        self.num_envs = B
+        self.rs_pos = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_pos_prev = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_radius = ti.field(float, shape=(B, S))
+        self.rs_w = ti.Matrix.field(3, 3, float, shape=(B, S))  # effective inverse mass tensor [1/kg]
+        self.rs_imp = ti.Vector.field(3, float, shape=(B, S))  # impulse on the sphere, this step
+        self.rs_imp_sub = ti.Vector.field(3, float, shape=(B, S))  # the same, this substep
+        self.rs_mug_normal_imp = ti.field(float, shape=(B, S))
+        self.rs_mug_lin = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_mug_ang = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_static_share = ti.Vector.field(3, float, shape=(B, S))  # passed through to the supports
+        # static-friction anchor of each sphere on the mug: the mug material point (mug frame) the sphere
+        # stuck to; valid while the contact persists and sticks, moved with the slider when it slides
+        self.rs_anchor = ti.Vector.field(3, float, shape=(B, S))
+        self.rs_anchored = ti.field(ti.i32, shape=(B, S))
+        self.rs_anchor_next = ti.Vector.field(3, float, shape=(B, S))  # where it moves at the substep's end
+        self.rs_normal_sub = ti.field(float, shape=(B, S))  # normal impulse from the mug, this substep
+        self.rs_tang_sub = ti.Vector.field(3, float, shape=(B, S))  # tangential impulse from the mug, this substep
+        self.friction_capped = ti.field(ti.i32, shape=B)  # sphere-mug friction clamps to the cone, this step
+        self.rs_mu = ti.Vector.field(2, float, shape=B)  # sphere-mug Coulomb coefficients (static, dynamic)
+        # where this substep's mug impulses will move the sphere (W P): the body realises it in the next
+        # substep; the iterations see it now, so the sphere's share is not corrected twice
+        self.rs_pending = ti.Vector.field(3, float, shape=(B, S))
+        # broad phases, once per substep: the spheres that can reach the particles, and the mug
+        self.rs_near = ti.field(ti.i32, shape=(B, S))
+        self.rs_near_count = ti.field(ti.i32, shape=B)
+        self.rs_mug_near = ti.field(ti.i32, shape=(B, S))
+        self.rs_mug_near_count = ti.field(ti.i32, shape=B)
+        self.p_rs_index = ti.field(ti.i32, shape=(B, N))  # the sphere that pushed particle i last, or -1
+        self.p_rs_imp = ti.Vector.field(3, float, shape=(B, N))  # and its impulse on that sphere
+        self.set_friction(None, world.cfg.static_friction, world.cfg.dynamic_friction)
+
+    # ------------------------------------------------------------------ the body's stages
+    def drive(self, k: int) -> None:
+        """Place the spheres for substep k (rs_pos, rs_w), from the impulses of substep k - 1 (rs_imp_sub)."""
+
+    def after_solve(self, k: int) -> None:
+        """After substep k's iterations, before the velocities: what the body does with the result."""
+
+    # ------------------------------------------------------------------ the control step
+    def step(self) -> None:
+        """Advance every env by ctrl_dt: the world's stages with the spheres' contacts between them."""
+        world = self.world
+        world.begin_step()
+        self._kernel_begin_step()
+        for k in range(world.cfg.substeps):
+            world.predict(k)
+            self.drive(k)
+            self._kernel_begin_substep()  # clear the substep's records; broad phases
+            world.build_neighbours()
+            for _ in range(world.iterations):
+                dx = world.solve_liquid()
+                self._kernel_particle_pass(dx)  # dx, statics, spheres, mug: per particle
+                if world.has_mug:
+                    self._kernel_mug_contacts()
+                self._kernel_mug_pass()  # impulses summed in order and applied; mug vs statics
+            self.after_solve(k)
+            world.velocities()
+            self._kernel_end_substep()
+        world.end_step()
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def _kernel_begin_step(self):
+        """Clear the step's records; an env whose mug was placed (World.set_mug_pose) drops its contacts."""
+        for i_env in range(self.num_envs):
+            self.friction_capped[i_env] = 0
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
+            self.rs_imp[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_mug_normal_imp[i_env, i_s] = 0.0
+        for i_env in range(self.num_envs):
+            self._func_forget_placed(i_env)
+
+    @ti.func
+    def _func_forget_placed(self, i_env):
+        if self.world.mug_placed[i_env] == 1:
+            self.world.mug_placed[i_env] = 0
+            for i_s in range(self.num_spheres):
+                self.rs_anchored[i_env, i_s] = 0  # the mug was moved: no contact persists,
+                self.rs_mug_normal_imp[i_env, i_s] = 0.0  # nor its record (the touch observation),
+                self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)  # nor the impulse the body feels next
+                self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
+
+    @ti.kernel
+    def _kernel_forget_placed(self):
+        for i_env in range(self.num_envs):
+            self._func_forget_placed(i_env)
+
+    @ti.kernel
+    def _kernel_begin_substep(self):
+        """After the body has read last substep's impulses and placed its spheres: clear the substep's
+        records and list, per env, the spheres that can reach the particles' bounding box or the mug's
+        bounding sphere within this substep (the iterations test only those)."""
+        world = self.world
+        r = world.radius
+        margin = world.broad_margin
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
+            self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_normal_sub[i_env, i_s] = 0.0
+            self.rs_tang_sub[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_mug_lin[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_mug_ang[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_static_share[i_env, i_s] = ti.Vector.zero(float, 3)
+        for i_env in range(self.num_envs):
+            lo = ti.Vector([1e9, 1e9, 1e9])
+            hi = ti.Vector([-1e9, -1e9, -1e9])
+            for i_p in range(world.num_active[i_env]):
+                lo = ti.min(lo, world.x[i_env, i_p])
+                hi = ti.max(hi, world.x[i_env, i_p])
+            lo -= r + margin
+            hi += r + margin
+            n = 0
+            n_mug = 0
+            for i_s in range(self.num_spheres):
+                rs = self.rs_radius[i_env, i_s]
+                p = self.rs_pos[i_env, i_s]
+                if rs > 0 and (p > lo - rs).all() and (p < hi + rs).all():
+                    self.rs_near[i_env, n] = i_s
+                    n += 1
+                if ti.static(world.has_mug):
+                    if rs > 0 and (p - world.mug_com[i_env]).norm() < world.mug_bound + rs + margin:
+                        self.rs_mug_near[i_env, n_mug] = i_s
+                        n_mug += 1
+                    else:
+                        self.rs_anchored[i_env, i_s] = 0  # out of reach: no contact persists
+            self.rs_near_count[i_env] = n
+            self.rs_mug_near_count[i_env] = n_mug
+
+    @ti.kernel
+    def _kernel_mug_contacts(self):
+        """Spheres vs the mug (two-way through the spheres' effective inverse mass).
+
+        Friction is anchored: while a contact sticks, the tangential displacement is measured from the
+        mug material point the sphere first touched, not only over this substep, so a residual slip the
+        split (mug / finger) correction leaves behind is taken up later instead of accumulating as creep.
+        Coulomb holds for the substep as a whole: the tangential impulse accumulated over the iterations
+        is clamped to mu x the accumulated normal impulse (as Box2D / PhysX accumulate impulses; Müller
+        et al. 2020, Sec. 3.5): stick while |P_t| <= mu_s P_n, else |P_t| = mu_k P_n and the anchor
+        moves with the slider. Each clamp is counted in `friction_capped[env]`.
+        """
+        r_in, r_out, height, bottom = self.world.mug_dims
+        for i_env, k_near in ti.ndrange(self.num_envs, self.num_spheres):
+            if k_near >= self.rs_mug_near_count[i_env]:
+                continue
+            i_s = self.rs_mug_near[i_env, k_near]
+            mu_s, mu_k = self.rs_mu[i_env][0], self.rs_mu[i_env][1]
+            share = ti.Vector.zero(float, 3)
+            lin = ti.Vector.zero(float, 3)
+            ang = ti.Vector.zero(float, 3)
+            rs = self.rs_radius[i_env, i_s]
+            touching = False
+            if ti.static(self.world.has_mug) and rs > 0:
+                rot = self.world._mug_rot(i_env)
+                ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
+                d, n = sdf.cup_sdf(self.world._to_mug(i_env, ps, rot), r_in, r_out, height, bottom)
+                # an anchor outlives a contact the last correction just resolved (d a hair above rs)
+                touching = d < rs + self.cfg.friction_anchor_margin
+                if d < rs:
+                    nw = rot @ n
+                    pc = ps - d * nw
+                    arm = pc - self.world.mug_com[i_env]
+                    inv_i = self.world._mug_inv_inertia_world(rot)
+                    w_m = self.world._mug_w(i_env, arm, nw, inv_i)
+                    # shock propagation: a mug held by the floor (or the stand, the bowl) cannot give way
+                    # into it. Pushed along -n against a support of normal n_f, within the support's
+                    # friction cone (tan < mu) it is pinned (w = 0); beyond, it slides as a body on a
+                    # plane, w (1 - (n . n_f)^2). The sphere takes what the mug cannot
+                    c_f = nw.dot(self.world.mug_support[i_env])
+                    if ti.static(self.cfg.shock_propagation) and c_f > 0:
+                        s_f = ti.sqrt(ti.max(1.0 - c_f * c_f, 0.0))
+                        if s_f <= self.world.cfg.static_friction * c_f:
+                            w_m = 0.0
+                        else:
+                            w_m *= s_f * s_f
+                    w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
+                    if w_m + w_s > 0:
+                        dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self.world._mug_point_prev(i_env, pc, rot))
+                        # the overlap the approach made this substep, and at most max_depenetration_speed
+                        # * h more per iteration: a deep overlap (a finger at its stop) resolves over
+                        # substeps without launching the mug, a fast link pushes the mug, never through it
+                        allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(nw), 0.0)
+                        depth = rs - d
+                        dlam = ti.min(depth, allowed) / (w_m + w_s)
+                        # where the sphere stuck on the mug: the anchor, or (a new contact) where the
+                        # contact point was on the mug at the start of this substep
+                        pa = pc - (dp - dp.dot(nw) * nw)
+                        if self.rs_anchored[i_env, i_s] == 1:
+                            pa = self.world.mug_com[i_env] + rot @ self.rs_anchor[i_env, i_s]
+                        dpt = (pc - pa) - (pc - pa).dot(nw) * nw
+                        t = dpt.norm()
+                        self.rs_normal_sub[i_env, i_s] += dlam
+                        acc_n = self.rs_normal_sub[i_env, i_s]
+                        imp_t = ti.Vector.zero(float, 3)  # tangential impulse on the sphere, this iteration
+                        rest = ti.Vector.zero(float, 3)  # the slip the contact keeps (sliding)
+                        tdir = dpt / ti.max(t, 1e-12)
+                        w_t = self.world._mug_w(i_env, arm, tdir, inv_i) + tdir.dot(self.rs_w[i_env, i_s] @ tdir)
+                        if t > 1e-12 and w_t > 0:
+                            # the substep's tangential impulse if this iteration cancelled the slip
+                            # (through the tangential effective mass), clamped to the Coulomb cone of the
+                            # substep's accumulated normal impulse
+                            acc_t = self.rs_tang_sub[i_env, i_s]
+                            acc_t -= acc_t.dot(nw) * nw
+                            total = acc_t - dpt / w_t
+                            c = total.norm()
+                            if c > mu_s * acc_n:
+                                total *= mu_k * acc_n / c
+                                self.friction_capped[i_env] += 1
+                            imp_t = total - acc_t
+                            self.rs_tang_sub[i_env, i_s] = total
+                            rest = dpt + w_t * imp_t
+                            rest -= rest.dot(nw) * nw
+                        # the anchor holds through the substep's iterations (each adds to the substep's
+                        # friction as its normal impulse grows); a sliding contact's anchor then moves
+                        # with the slider, at the end of the substep
+                        if self.rs_anchored[i_env, i_s] == 0:
+                            self.rs_anchor[i_env, i_s] = rot.transpose() @ (pa - self.world.mug_com[i_env])
+                            self.rs_anchored[i_env, i_s] = 1
+                        self.rs_anchor_next[i_env, i_s] = rot.transpose() @ (pa + rest - self.world.mug_com[i_env])
+                        imp = dlam * nw + imp_t  # on the sphere
+                        lin = -imp
+                        if ti.static(self.cfg.shock_propagation) and c_f > 0:
+                            # the supports take the part of the reaction that pushes the mug into them
+                            # and, up to mu_s times that, its part along them (their friction): the
+                            # mobility above passed it through the mug; booked as the supports' impulse
+                            n_f = self.world.mug_support[i_env]
+                            into = ti.max(-lin.dot(n_f), 0.0)
+                            along = lin - lin.dot(n_f) * n_f
+                            a = along.norm()
+                            held = ti.min(a, self.world.cfg.static_friction * into)
+                            share = into * n_f - along * (held / ti.max(a, 1e-12))
+                            lin += share
+                        ang = arm.cross(lin)
+                        self.rs_imp[i_env, i_s] += imp
+                        self.rs_imp_sub[i_env, i_s] += imp
+                        self.rs_mug_normal_imp[i_env, i_s] += dlam
+                        self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp
+            if not touching:
+                self.rs_anchored[i_env, i_s] = 0
+            self.rs_mug_lin[i_env, i_s] = lin
+            self.rs_mug_ang[i_env, i_s] = ang
+            self.rs_static_share[i_env, i_s] = share
+
+    @ti.func
+    def _func_sphere_particle(self, i_env, i_p):
+        """Particle i_p pushed out of robot spheres; its impulse is kept (summed per env in order later).
+
+        Only the spheres the substep's broad phase listed as reaching the particles are tested.
+        """
+        r = self.world.radius
+        best = -1
+        imp = ti.Vector.zero(float, 3)
+        xi = self.world.x[i_env, i_p]
+        w_p = 1.0 / self.world.particle_mass[i_env]
+        for k in range(self.rs_near_count[i_env]):
+            i_s = self.rs_near[i_env, k]
+            rs = self.rs_radius[i_env, i_s]
+            if rs > 0:
+                dvec = xi - self.rs_pos[i_env, i_s]
+                dist = dvec.norm()
+                if 1e-9 < dist < r + rs:
+                    n = dvec / dist
+                    w_s = n.dot(self.rs_w[i_env, i_s] @ n)
+                    dlam = (r + rs - dist) / (w_p + w_s)
+                    xi += w_p * dlam * n
+                    imp = -dlam * n
+                    best = i_s
+        self.world.x[i_env, i_p] = xi
+        self.p_rs_index[i_env, i_p] = best
+        self.p_rs_imp[i_env, i_p] = imp
+
+    @ti.kernel
+    def _kernel_particle_pass(self, dx: ti.template()):
+        """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction dx, the static shapes,
+        the spheres, the mug (two-way). Each stage reads only this particle and bodies that none of
+        them moves, so one launch does what four did."""
+        world = self.world
+        for i_env, i_p in ti.ndrange(self.num_envs, world.capacity):
+            if i_p < world.num_active[i_env]:
+                world.x[i_env, i_p] += dx[i_env, i_p]
+                world.func_particle_statics(i_env, i_p)
+                self._func_sphere_particle(i_env, i_p)
+                if ti.static(world.has_mug):
+                    world.func_particle_mug(i_env, i_p)
+            else:
+                self.p_rs_index[i_env, i_p] = -1
+                self.p_rs_imp[i_env, i_p] = ti.Vector.zero(float, 3)
+                if ti.static(world.has_mug):
+                    world.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
+                    world.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
+
+    @ti.kernel
+    def _kernel_mug_pass(self):
+        """Serial per env, in a fixed order: the particles' impulses on the spheres summed; then (with a
+        mug) the particles' and the spheres' impulses on the mug summed and applied (the supports' share
+        booked as theirs), and the mug vs the static shapes."""
+        world = self.world
+        for i_env in range(self.num_envs):
+            for i_p in range(world.num_active[i_env]):
+                i_s = self.p_rs_index[i_env, i_p]
+                if i_s >= 0:
+                    self.rs_imp[i_env, i_s] += self.p_rs_imp[i_env, i_p]
+                    self.rs_imp_sub[i_env, i_s] += self.p_rs_imp[i_env, i_p]
+            if ti.static(world.has_mug):
+                if world.mug_kinematic[i_env] == 0:
+                    lin, ang = world.func_particle_impulses_on_mug(i_env)
+                    for k in range(self.rs_mug_near_count[i_env]):
+                        i_s = self.rs_mug_near[i_env, k]
+                        lin += self.rs_mug_lin[i_env, i_s]
+                        ang += self.rs_mug_ang[i_env, i_s]
+                        world.mug_static_imp[i_env] += self.rs_static_share[i_env, i_s]
+                    world.func_apply_mug_impulse(i_env, lin, ang)
+                world.func_mug_statics(i_env)
+
+    @ti.kernel
+    def _kernel_end_substep(self):
+        """The spheres' start of the next substep; a sliding contact's anchor moves with the slider."""
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
+            self.rs_pos_prev[i_env, i_s] = self.rs_pos[i_env, i_s]
+            if self.rs_anchored[i_env, i_s] == 1:
+                self.rs_anchor[i_env, i_s] = self.rs_anchor_next[i_env, i_s]
+
+    # ------------------------------------------------------------------ python API
+    def _ids(self, env_ids) -> np.ndarray:
+        return self.world._ids(env_ids)
+
+    def set_friction(self, env_ids, static: float | np.ndarray, dynamic: float | np.ndarray) -> None:
+        """Coulomb coefficients of the spheres' contacts with the mug, per env (default: the world
+        config's static_friction / dynamic_friction); e.g. for friction randomisation."""
+        ids = self._ids(env_ids)
+        mu_s = np.broadcast_to(np.asarray(static, float), (len(ids),))
+        mu_k = np.broadcast_to(np.asarray(dynamic, float), (len(ids),))
+        if np.any(mu_k < 0) or np.any(mu_k > mu_s) or not np.all(np.isfinite(mu_s)):
+            raise ValueError(f"need 0 <= dynamic <= static friction, got static {mu_s}, dynamic {mu_k}")
+        mu = self.rs_mu.to_numpy()
+        mu[ids] = np.stack([mu_s, mu_k], axis=1)
+        self.rs_mu.from_numpy(mu.astype(np.float32))
+
+    def friction_cap_count(self) -> np.ndarray:
+        """Per env: how often, over the last step, a sphere-mug contact's friction met the Coulomb cone
+        (contact-iterations; the contact slid there), (num_envs,) int."""
+        return self.friction_capped.to_numpy()
+
+    def sphere_impulses(self) -> np.ndarray:
+        """Impulse the world gave each sphere over the last step [N s], (num_envs, spheres, 3)."""
+        return self.rs_imp.to_numpy()
+
+    def mug_normal_impulses(self) -> np.ndarray:
+        """Normal impulse of the mug on each sphere over the last step [N s], (num_envs, spheres);
+        zero for an env whose mug was placed since."""
+        self._kernel_forget_placed()
+        return self.rs_mug_normal_imp.to_numpy()
