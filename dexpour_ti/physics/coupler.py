@@ -58,13 +58,19 @@ class Coupler:
         self.rs_near_count = ti.field(ti.i32, shape=B)
         self.rs_mug_near = ti.field(ti.i32, shape=(B, S))
         self.rs_mug_near_count = ti.field(ti.i32, shape=B)
+        self.rs_listed = ti.field(ti.i32, shape=(B, S))  # in either list: the spheres whose W the solve reads
+        self.rs_listed_count = ti.field(ti.i32, shape=B)
         self.p_rs_index = ti.field(ti.i32, shape=(B, N))  # the sphere that pushed particle i last, or -1
         self.p_rs_imp = ti.Vector.field(3, float, shape=(B, N))  # and its impulse on that sphere
         self.set_friction(None, world.cfg.static_friction, world.cfg.dynamic_friction)
 
     # ------------------------------------------------------------------ the body's stages
     def drive(self, k: int) -> None:
-        """Place the spheres for substep k (rs_pos, rs_w), from the impulses of substep k - 1 (rs_imp_sub)."""
+        """Place the spheres for substep k (rs_pos), from the impulses of substep k - 1 (rs_imp_sub)."""
+
+    def inverse_masses(self) -> None:
+        """The effective inverse mass rs_w of every sphere the broad phase listed (rs_listed); the solve
+        reads no other. Default: rs_w as set (constant)."""
 
     def after_solve(self, k: int) -> None:
         """After substep k's iterations, before the velocities: what the body does with the result."""
@@ -79,6 +85,7 @@ class Coupler:
             world.predict(k)
             self.drive(k)
             self._kernel_begin_substep()  # clear the substep's records; broad phases
+            self.inverse_masses()
             world.build_neighbours()
             for _ in range(world.iterations):
                 dx = world.solve_liquid()
@@ -144,20 +151,28 @@ class Coupler:
             hi += r + margin
             n = 0
             n_mug = 0
+            n_any = 0
             for i_s in range(self.num_spheres):
                 rs = self.rs_radius[i_env, i_s]
                 p = self.rs_pos[i_env, i_s]
+                listed = False
                 if rs > 0 and (p > lo - rs).all() and (p < hi + rs).all():
                     self.rs_near[i_env, n] = i_s
                     n += 1
+                    listed = True
                 if ti.static(world.has_mug):
                     if rs > 0 and (p - world.mug_com[i_env]).norm() < world.mug_bound + rs + margin:
                         self.rs_mug_near[i_env, n_mug] = i_s
                         n_mug += 1
+                        listed = True
                     else:
                         self.rs_anchored[i_env, i_s] = 0  # out of reach: no contact persists
+                if listed:
+                    self.rs_listed[i_env, n_any] = i_s
+                    n_any += 1
             self.rs_near_count[i_env] = n
             self.rs_mug_near_count[i_env] = n_mug
+            self.rs_listed_count[i_env] = n_any
 
     @ti.kernel
     def _kernel_mug_contacts(self):

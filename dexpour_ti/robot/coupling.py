@@ -1,5 +1,5 @@
 """The robot in the world: the coupler whose spheres the articulation drives (see physics/coupler.py
-for the step's stages; here the two that are the robot's).
+for the step's stages; here the three that are the robot's).
 
 `drive`, per substep after the world's prediction:
   1. contact torques tau_c = sum_s J_s^T f_s from the impulses the world applied to the robot's
@@ -7,14 +7,16 @@ for the step's stages; here the two that are the robot's).
   2. the articulation steps (PD drives + gravity feed-forward + tau_c, implicit, effort-limited);
   3. spheres that went into the floor or the bowl's stand are projected out in joint space through
      the articulation's own (implicit) mass matrix: the arm rests on the floor, never passes through;
-  4. the spheres' new centres and effective inverse masses W = J A^-1 J^T (A^-1 block-diagonal: the
-     arm's 7 x 7 block with the hand locked, each finger's 4 x 4 with its joints on a stop locked) go
-     to the solve, which shares each contact impulse between the mug and the sphere: a pinned mug
-     stops the arm by an impulse;
+  4. the spheres' new centres to the solve;
+`inverse_masses`, after the coupler's broad phase:
+  5. the effective inverse masses W = J A^-1 J^T of the spheres it listed (A^-1 block-diagonal: the
+     arm's 7 x 7 block with the hand locked, each finger's 4 x 4 with its joints on a stop locked):
+     the solve shares each contact impulse between the mug and the sphere, so a pinned mug stops the
+     arm by an impulse;
 `after_solve`:
-  5. fallback, counted (`yield_count`): after the world's solve, a sphere still overlapping the mug by
-     more than 1 mm met a mug that could not move away; the robot yields that overlap in joint space,
-     as for the floor (step 3). Off with `mug_yield=False`.
+  6. fallback, counted (`yield_count`): after the solve, a sphere still overlapping the mug by more
+     than 1 mm met a mug that could not move away; the robot yields that overlap in joint space, as
+     for the floor (step 3). Off with `mug_yield=False`.
 So a finger pushes the mug only as hard as its drive (0.5 N m per joint) allows, and the mug pushes
 back on the fingers and the arm; nothing attaches the mug to the hand.
 """
@@ -56,6 +58,7 @@ class RobotInWorld(Coupler):
         self.mug_yield = mug_yield
         self.yields = ti.field(ti.i32, shape=B)  # post-solve yield rounds this control step, per env
         self.floor_rounds = ti.field(ti.i32, shape=B)  # floor / stand projection rounds this control step
+        self.floor_first = ti.field(ti.i32, shape=B)  # 2 sphere + shape of the first in the floor / stand
         self.tau_contact = ti.field(ti.f64, shape=(B, model.dof))  # sums over the step's substeps [N m]:
         self.tau_drive = ti.field(ti.f64, shape=(B, model.dof))  # of the contacts' and the drives' torques
         S, D = model.num_spheres, model.dof
@@ -180,10 +183,20 @@ class RobotInWorld(Coupler):
 
     @ti.kernel
     def _kernel_floor(self, h: ti.f64):
-        """Robot spheres out of the floor and the stand, in joint space (serial per env)."""
+        """Robot spheres out of the floor and the stand, in joint space. First, in parallel, which
+        spheres are in either; then, serial per env, every sphere in order from the first of them on
+        (a projection moves the others; the ones before it were clear and stay so)."""
+        for i_env in range(self.num_envs):
+            self.floor_first[i_env] = 2 * self.num_spheres
+        for i_env, i_s, which in ti.ndrange(self.num_envs, self.num_spheres, 2):
+            if self.sphere_is_base[i_s] == 0:
+                d, _ = self._shape_distance(i_env, ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32), which)
+                if self.kin.sphere_radius[i_s] - ti.cast(d, ti.f64) > 0:
+                    ti.atomic_min(self.floor_first[i_env], 2 * i_s + which)
         for i_env in range(self.num_envs):
             rounds = 0
-            for i_s, which in ti.ndrange(self.num_spheres, 2):
+            for k in range(self.floor_first[i_env], 2 * self.num_spheres):
+                i_s, which = k // 2, k % 2
                 if self.sphere_is_base[i_s] == 0:
                     rounds += self._project_out(i_env, i_s, which, 0.0, h)
             self.floor_rounds[i_env] += rounds
@@ -223,8 +236,14 @@ class RobotInWorld(Coupler):
         return self.dyn.armature[i] + h * (self.dyn.kd[i] + self.dyn.damping[i]) + h * h * self.dyn.kp[i]
 
     @ti.kernel
-    def _kernel_write_spheres(self, h: ti.f64):
-        """Sphere centres and effective inverse masses to the world.
+    def _kernel_sphere_positions(self):
+        """The spheres' centres for the solve, from the current kinematics."""
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
+            self.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
+
+    @ti.kernel
+    def _kernel_inverse_masses(self, h: ti.f64):
+        """The effective inverse masses of the spheres the broad phase listed (of envs that listed any).
 
         W_s = J_s A^-1 J_s^T with A^-1 taken block-diagonal: the arm's 7 x 7 block (M_aa with the hand
         locked to the palm, plus the drives' implicit terms) and each finger's 4 x 4 block (its base
@@ -233,6 +252,8 @@ class RobotInWorld(Coupler):
         the contact impulses through the full system (J^T P / h^2 in the next substep)."""
         NA = ti.static(constants.NUM_ARM_DOF)
         for i_env in range(self.num_envs):
+            if self.rs_listed_count[i_env] == 0:
+                continue
             for i, j in ti.ndrange(NA, NA):
                 self.arm_a[i_env, i, j] = self.dyn.M[i_env, i, j]
                 if i == j:
@@ -245,6 +266,8 @@ class RobotInWorld(Coupler):
                 for i in range(NA):
                     self.arm_minv[i_env, i, c] = self.arm_x[i_env, i]
         for i_env, f in ti.ndrange(self.num_envs, 4):
+            if self.rs_listed_count[i_env] == 0:
+                continue
             m = ti.Matrix.zero(ti.f64, 4, 4)
             for a in ti.static(range(4)):
                 for b in ti.static(range(4)):
@@ -259,9 +282,11 @@ class RobotInWorld(Coupler):
                         if q <= self.dyn.lower[i] + STOP_TOLERANCE or q >= self.dyn.upper[i] - STOP_TOLERANCE:
                             m[a, b] += STOP_LOCK
             self.finger_minv[i_env, f] = m.inverse()
-        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
+        for i_env, k_listed in ti.ndrange(self.num_envs, self.num_spheres):
+            if k_listed >= self.rs_listed_count[i_env]:
+                continue
+            i_s = self.rs_listed[i_env, k_listed]
             p = self.kin.sphere_pos[i_env, i_s]
-            self.rs_pos[i_env, i_s] = ti.cast(p, ti.f32)
             w = ti.Matrix.zero(ti.f64, 3, 3)
             i_l = self.kin.sphere_link[i_s]
             jac_a = ti.Matrix.zero(ti.f64, 3, NA)
@@ -299,7 +324,7 @@ class RobotInWorld(Coupler):
         self.dyn.set_targets(q if targets is None else targets)
         self.kin._kernel_forward()
         self.dyn._kernel_crba()
-        self._kernel_write_spheres(self.h)
+        self._kernel_sphere_positions()
         self._kernel_sync_prev()
 
     def set_targets(self, target: np.ndarray) -> None:
@@ -312,7 +337,10 @@ class RobotInWorld(Coupler):
         self.dyn.step(self.h, forward=False)
         self.kin._kernel_forward()
         self._kernel_floor(self.h)  # keeps the kinematics current for the envs it moves
-        self._kernel_write_spheres(self.h)
+        self._kernel_sphere_positions()
+
+    def inverse_masses(self) -> None:
+        self._kernel_inverse_masses(self.h)
 
     def after_solve(self, k: int) -> None:
         if self.mug_yield:
