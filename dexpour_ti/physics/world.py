@@ -93,6 +93,7 @@ class World:
         self.bowl_dims = (bw.inner_radius, bw.inner_radius + bw.wall_thickness, bw.height, bw.wall_thickness,
                           bw.bottom_z, bw.stand_radius) if bw is not None else (0.1, 0.11, 0.1, 0.01, 0.3, 0.05)
         self.bowl_pos = ti.Vector.field(3, float, shape=B)  # centre of the stand's foot on the floor
+        self.bowl_reach = max(self.bowl_dims[1], self.bowl_dims[5])  # radius of bowl and stand about their axis
         self.has_box = cfg.box is not None
         if cfg.box is not None:
             cx, cy = cfg.box.center_xy
@@ -248,7 +249,13 @@ class World:
         r = self.radius
         for which in ti.static(range(3)):
             xi = self.x[i_env, i_p]
-            d, n = self.static_sdf(i_env, xi, which)
+            d, n = 1e9, ti.Vector([0.0, 0.0, 1.0])
+            if ti.static(which == 0):
+                d, n = self.static_sdf(i_env, xi, which)
+            else:  # the stand and the bowl only within reach of their axis (exact: farther, d > r for both)
+                a = xi - self.bowl_pos[i_env]
+                if a[0] * a[0] + a[1] * a[1] < (self.bowl_reach + r) ** 2:
+                    d, n = self.static_sdf(i_env, xi, which)
             if ti.static(which == 2 and self.has_bowl):
                 if self.side_bowl[i_env, i_p] == 1:
                     b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
@@ -280,8 +287,15 @@ class World:
                 rho = 0.0
                 grad = ti.Vector.zero(float, 3)
                 grad_mug = ti.Vector.zero(float, 3)
-                for which in ti.static(range(2)):  # floor, stand
-                    d, n = self.static_sdf(i_env, xi, which)
+                # the stand and the bowl only within reach of their axis (farther, both walls add 0)
+                a = xi - self.bowl_pos[i_env]
+                near_bowl = a[0] * a[0] + a[1] * a[1] < (self.bowl_reach + self.pbf.h) ** 2
+                d, n = self.static_sdf(i_env, xi, 0)  # floor
+                r_, g_ = self.pbf.wall(d, n)
+                rho += r_
+                grad += g_
+                if near_bowl:  # stand
+                    d, n = self.static_sdf(i_env, xi, 1)
                     r_, g_ = self.pbf.wall(d, n)
                     rho += r_
                     grad += g_
@@ -310,19 +324,20 @@ class World:
                     grad += grad_mug
                     self.pbf.boundary_grad_mug[i_env, i_p] = grad_mug
                 if ti.static(self.has_bowl):
-                    b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
-                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
-                    if self.side_bowl[i_env, i_p] == 1 and q[2] < b_h:
-                        rho_l, e = sdf._radial(q)
-                        r1, g1 = self.pbf.wall(b_in - rho_l, -e)
-                        r2, g2 = self.pbf.wall(q[2] - b_t, ti.Vector([0.0, 0.0, 1.0]))
-                        rho += r1 + r2
-                        grad += g1 + g2
-                    else:
-                        d, n = self.static_sdf(i_env, xi, 2)
-                        r1, g1 = self.pbf.wall(d, n)
-                        rho += r1
-                        grad += g1
+                    if near_bowl:
+                        b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
+                        q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+                        if self.side_bowl[i_env, i_p] == 1 and q[2] < b_h:
+                            rho_l, e = sdf._radial(q)
+                            r1, g1 = self.pbf.wall(b_in - rho_l, -e)
+                            r2, g2 = self.pbf.wall(q[2] - b_t, ti.Vector([0.0, 0.0, 1.0]))
+                            rho += r1 + r2
+                            grad += g1 + g2
+                        else:
+                            d, n = self.static_sdf(i_env, xi, 2)
+                            r1, g1 = self.pbf.wall(d, n)
+                            rho += r1
+                            grad += g1
                 self.pbf.boundary_rho[i_env, i_p] = rho
                 self.pbf.boundary_grad[i_env, i_p] = grad
 
