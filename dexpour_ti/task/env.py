@@ -51,6 +51,11 @@ def obs_layout(action_dim: int, observe_time: bool = False, observe_targets: boo
     return out
 
 
+COUPLING_COUNTS = ("coupling_fallback_rounds", "floor_projection_rounds", "friction_cone_clamps")
+"""Per env and step in `info`, summed over the episode in `final_info`: the coupling's counted fallback
+(RobotInWorld.yield_count), its floor projection and the robot-mug friction clamps."""
+
+
 class DexPourVecEnv(VectorEnv):
     """The pouring task over `cfg.num_envs` envs on the current Taichi backend (`init_backend` first)."""
 
@@ -102,6 +107,9 @@ class DexPourVecEnv(VectorEnv):
         self.empty_steps = np.zeros(B, np.int64)
         self.fell_ever = np.zeros(B, bool)  # the mug lay on the floor / left the workspace during the episode
         self.left_ever = np.zeros(B, bool)
+        # the coupling's counted corrections over the episode: post-solve fallback rounds (the robot moved
+        # out of a mug that could not take its push), floor / stand projection rounds, friction-cone clamps
+        self.ep_counts = {k: np.zeros(B, np.int64) for k in COUPLING_COUNTS}
         self.settle_steps = max(int(round(cfg.settle_seconds / self.ctrl_dt)), 1)
         self.mug_vel_prev = np.zeros((B, 3))
         self.bowl_xy = np.tile(np.asarray(cfg.bowl_nominal_xy, float), (B, 1))
@@ -173,6 +181,8 @@ class DexPourVecEnv(VectorEnv):
         self.empty_steps[env_ids] = 0
         self.fell_ever[env_ids] = False
         self.left_ever[env_ids] = False
+        for v in self.ep_counts.values():
+            v[env_ids] = 0
         self.mug_vel_prev[env_ids] = 0.0
         self.tracker.reset(env_ids)
         for i in env_ids:
@@ -238,18 +248,24 @@ class DexPourVecEnv(VectorEnv):
         reward = np.where(blown, 0.0, rew.total)
         obs[blown] = 0.0
         self.tracker.update(rew, st, in_bowl, spilled, blown)
+        step_counts = {"coupling_fallback_rounds": self.robot.yield_count(),
+                       "floor_projection_rounds": self.robot.floor_projection_count(),
+                       "friction_cone_clamps": self.robot.friction_cap_count()}
+        for k, v in step_counts.items():
+            self.ep_counts[k] += v
         info: dict[str, Any] = {
             "reward_terms": {k: v.copy() for k, v in rew.weighted.items()},
             "reward_raw": {k: v.copy() for k, v in rew.raw.items()},
             "gates": {k: v.copy() for k, v in rew.gates.items()},
             "transfer_efficiency": in_bowl, "spilled_fraction": spilled, "in_mug_fraction": in_mug,
-            "success": success, "blown_up": blown, "stage": np.full(self.num_envs, self.stage),
+            "success": success, "blown_up": blown, "stage": np.full(self.num_envs, self.stage), **step_counts,
         }
         done = terminated | truncated
         if done.any():
             ids = np.flatnonzero(done)
             final_info = self.tracker.episode_info(ids, success=success, fallen=self.fell_ever.copy(),
                                                    left=self.left_ever.copy(), blown=blown)
+            final_info.update({k: v.copy() for k, v in self.ep_counts.items()})  # the episode's sums
             final_obs = np.zeros_like(obs)
             final_obs[ids] = obs[ids]
             info["final_obs"] = final_obs
