@@ -16,8 +16,9 @@ import numpy as np
 
 from dexpour_ti.physics import scene
 from dexpour_ti.physics.config import Liquid, MugGeometry, WorldConfig
-from dexpour_ti.physics.coupler import Coupler
 from dexpour_ti.physics.world import World
+
+from .point_masses import PointMasses
 
 SQUEEZE = 5.0  # [N] per jaw
 JAW_MASS = 0.05  # [kg] along the squeeze axis
@@ -25,36 +26,6 @@ JAW_RADIUS = 0.01  # [m]
 PROXY_MASS = 0.05  # [kg] each of 4 proxy spheres: the liquid
 RATIOS = np.array([0.7, 0.8, 0.9, 1.1, 1.25, 2.0])  # mu / mu at the slip threshold
 SECONDS = 0.25
-
-
-class Jaws(Coupler):
-    """Two jaws at the mug's COM height on either side along x, each pushed inwards by SQUEEZE."""
-
-    def __init__(self, world: World, x_start: np.ndarray, z: float) -> None:
-        super().__init__(world, 2)
-        B = world.num_envs
-        self.side = np.array([-1.0, 1.0])  # jaw 0 on the -x side pushes +x, jaw 1 the reverse
-        self.z = z
-        self.x_start, self.x_pred = x_start.copy(), x_start.copy()
-        self.rs_radius.from_numpy(np.full((B, 2), JAW_RADIUS, np.float32))
-        w = np.zeros((B, 2, 3, 3), np.float32)
-        w[:, :, 0, 0] = 1.0 / JAW_MASS
-        self.rs_w.from_numpy(w)
-        self._place()
-
-    def _place(self) -> None:
-        for field, x in ((self.rs_pos, self.x_pred), (self.rs_pos_prev, self.x_start)):
-            p = np.zeros((*x.shape, 3), np.float32)
-            p[..., 0], p[..., 2] = x, self.z
-            field.from_numpy(p)
-
-    def drive(self, k: int) -> None:
-        h = self.world.h
-        imp = self.rs_imp_sub.to_numpy()[..., 0]  # what the world pushed on each jaw last substep
-        x_solved = self.x_pred + imp / JAW_MASS
-        v = (x_solved - self.x_start) / h + h * (-self.side) * SQUEEZE / JAW_MASS
-        self.x_start, self.x_pred = x_solved, x_solved + h * v
-        self._place()
 
 
 def test_pinch_slips_iff_two_mu_n_is_below_the_weight():
@@ -71,8 +42,14 @@ def test_pinch_slips_iff_two_mu_n_is_below_the_weight():
     world.set_mug_pose(None, base)
     pts = scene.mug_to_world(scene.place_spheres(mug, 4, 0.01), base)
     world.set_particles(None, np.broadcast_to(pts, (B, *pts.shape)), mass=PROXY_MASS)
-    x_start = np.broadcast_to(np.array([-1.0, 1.0]) * (mug.outer_radius + JAW_RADIUS), (B, 2))  # touching
-    jaws = Jaws(world, x_start, base[2] + world.mug_com_height)
+    # jaw 0 on the -x side pushes +x, jaw 1 the reverse; touching the mug at its COM's height, held in y, z
+    side = np.array([-1.0, 1.0])
+    start = np.zeros((B, 2, 3))
+    start[..., 0], start[..., 2] = side * (mug.outer_radius + JAW_RADIUS), base[2] + world.mug_com_height
+    mass = np.array([JAW_MASS, np.inf, np.inf])
+    force = np.zeros((B, 2, 3))
+    force[..., 0] = -side * SQUEEZE
+    jaws = PointMasses(world, start, mass, JAW_RADIUS, force=force)
     jaws.set_friction(None, mu, mu)
     h = cfg.dt
     z0 = world.mug_pose()[0][:, 2].copy()
