@@ -49,19 +49,21 @@ def test_a_mug_that_cannot_move_stops_the_hand():
     post-solve yield off, the floor's never needed): the palm's spheres carry the arm's effective
     inverse mass into the solve, and the articulation feels the reaction as joint torque. With the
     palm at rest on the rim, the mean contact torque on the arm balances the drives' (static
-    equilibrium; measured within 3 %). Without the arm's mass in the solve (W = 0) the palm went 25 mm
-    into the wall."""
+    equilibrium; measured within 1e-4). The mug is held 3 cm above the floor, so that the fingers
+    hanging past its rim stay clear of the floor (standing on it, a fingertip reached the floor and
+    the floor's projection, not a contact torque, took part of the push). Without the arm's mass in
+    the solve (W = 0) the palm went 25 mm into the wall."""
     sc = random_target_scene(1, "proxy", 1, seed=0, mug_yield=False)
-    x0 = 0.55
-    sc.world.set_mug_pose(None, (x0, 0.0, 0.0), kinematic=True)
-    sc.world.set_particles(None, np.array([[[x0, 0.0, 0.03]]]))
+    x0, lift = 0.55, 0.03
+    sc.world.set_mug_pose(None, (x0, 0.0, lift), kinematic=True)
+    sc.world.set_particles(None, np.array([[[x0, 0.0, lift + 0.03]]]))
     down = pin.utils.rpyToMatrix(np.pi, 0.0, 0.0)  # palm facing the floor
     q = constants.HOME_QPOS.copy()
     worst = 0.0
     contact, drive = np.zeros(constants.NUM_ARM_DOF), np.zeros(constants.NUM_ARM_DOF)
     projections = 0
     for k in range(150):
-        z = 0.35 + (0.14 - 0.35) * min(k / 90, 1.0)  # palm centre to 4 cm below the rim
+        z = lift + 0.35 + (0.14 - 0.35) * min(k / 90, 1.0)  # palm centre to 4 cm below the rim
         q, _ = ik.solve_pose(q, pin.SE3(down, np.array([x0, 0.0, z])), iters=30)
         sc.robot.set_targets(q[None])
         sc.robot.step()
@@ -80,4 +82,4 @@ def test_a_mug_that_cannot_move_stops_the_hand():
     assert worst < 0.002
     assert projections == 0  # no projection of any kind, yield or floor, in the whole run
     assert np.abs(drive[1]) > 20.0  # the shoulder drive is pushing down hard
-    assert balance < 0.15
+    assert balance < 0.01
