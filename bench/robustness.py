@@ -1,4 +1,4 @@
-"""Robustness of the full scene under uniformly random joint targets (issue 4's large case).
+"""Robustness of the full scene under uniformly random joint targets.
 
     python bench/robustness.py --num-envs 64 --steps 2000 --seed 5 [--liquid proxy] [--json OUT]
 

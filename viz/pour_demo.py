@@ -3,7 +3,7 @@ plane through the mug and the bowl) at several times, the liquid's fate over tim
 
     python viz/pour_demo.py --liquid fluid --fill 0.7 --out runs/pour
 
-Reads simulation state only; the robot is drawn as its collision spheres (GGUI meshes: issue 7).
+Reads simulation state only; the robot is drawn as its collision spheres.
 """
 
 from __future__ import annotations
