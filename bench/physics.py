@@ -7,9 +7,10 @@ Prints (and writes with --json) one JSON object: mode, num_envs, particles, dt, 
 wall_seconds, env_steps_per_s, particle_substeps_per_s, peak_rss_mb, poured_fraction,
 spilled_fraction, compile_seconds (the first step, reported apart from the timed loop); with
 --scene robot (the robot + mug + contents + bowl under random joint targets) also dof, kernel
-launches per control step, the coupling's post-solve yield rounds (the fallback, summed over envs and
-steps), robot-mug friction-cone clamps (summed), and the deepest robot sphere in the mug's solid and
-in the floor (each env's worst over the run, checked every 10 steps: p99 and max over envs, mm).
+launches per control step, the coupling's counted limits (joints a contact pushed onto a stop,
+overlaps deeper than one iteration may resolve, robot-mug friction-cone clamps; summed over envs at
+every 10th step), and the deepest robot sphere in the mug's solid and in the floor (each env's worst
+over the run, checked every 10 steps: p99 and max over envs, mm).
 --profile prints Taichi's kernel profile to stderr and adds the ten costliest kernels to the JSON.
 In fluid mode K sets the particle spacing so that a 70 % fill holds >= K particles; in proxy mode
 K is the number of proxy spheres (1-32) of the paper's APA, with the liquid's mass.
@@ -111,7 +112,7 @@ def main() -> None:
     compile_s = time.perf_counter() - t0
     if args.profile:
         ti.profiler.clear_kernel_profiler_info()
-    yields = caps = 0
+    clamps = capped = caps = 0
     depth_mug = np.full(args.num_envs, -np.inf)
     depth_floor = np.full(args.num_envs, -np.inf)
     t0 = time.perf_counter()
@@ -120,7 +121,8 @@ def main() -> None:
         if sc is not None and (k % 10 == 0 or k == steps - 1):  # the checks' own time is not excluded
             from dexpour_ti.robot.stress import sphere_depths
 
-            yields += int(sc.robot.yield_count().sum())
+            clamps += int(sc.robot.limit_clamp_count().sum())
+            capped += int(sc.robot.depenetration_cap_count().sum())
             caps += int(sc.robot.friction_cap_count().sum())
             floor, mug = sphere_depths(sc.robot)
             depth_floor, depth_mug = np.maximum(depth_floor, floor.max(axis=1)), np.maximum(depth_mug, mug.max(axis=1))
@@ -149,7 +151,8 @@ def main() -> None:
     if args.scene == "robot":
         out["dof"] = 23
         out["kernel_launches_per_step"] = launches
-        out["yield_rounds_sampled"] = yields  # at every 10th step
+        out["limit_clamps_sampled"] = clamps  # at every 10th step
+        out["depenetration_caps_sampled"] = capped
         out["friction_caps_sampled"] = caps
         for name, d in (("mug", depth_mug), ("floor", depth_floor)):
             out[f"depth_{name}_mm_p99"] = round(float(np.percentile(d, 99)) * 1e3, 3)

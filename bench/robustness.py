@@ -6,9 +6,13 @@ Every `--check-every` control steps: NaN in the joint state, envs flagged as blo
 deepest robot sphere in the floor and in the mug's solid (exact distances, dexpour_ti.robot.stress).
 Prints one JSON object: num_envs, steps, seed, liquid, particles, worst_floor_mm, worst_mug_mm,
 envs_over_2mm (envs that had a sphere deeper than 2 mm in the floor or the mug at a check), nan,
-blown_up_envs, wall_seconds, env_steps_per_s, mug_yield (whether the post-solve yield ran),
-yield_rounds (its rounds, summed over envs and steps) and friction_caps (robot-mug contact-iterations
-that met the Coulomb cone, summed).
+blown_up_envs (flagged by the world's health check), left_world_envs (of those, the envs whose
+mug or liquid left the world's extent with a finite state: knocked away, not blown up), wall_seconds,
+env_steps_per_s, and the coupling's counted limits, summed over envs
+and steps: limit_clamps (joints a contact pushed onto a stop), depenetration_caps (contact-iterations
+whose overlap was deeper than one iteration may resolve) and friction_caps (robot-mug
+contact-iterations that met the Coulomb cone). Nothing projects a sphere out of the mug or the floor:
+the depths are what the contact impulses left.
 """
 
 from __future__ import annotations
@@ -37,25 +41,23 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=5)
     parser.add_argument("--liquid", choices=("proxy", "fluid"), default="proxy")
     parser.add_argument("--particles", type=int, default=32)
-    parser.add_argument("--check-every", type=int, default=5)
+    parser.add_argument("--check-every", type=int, default=1)
     parser.add_argument("--backend", default="taichi-cpu", choices=backend.BACKENDS)
-    parser.add_argument("--no-mug-yield", action="store_true",
-                        help="measure with the coupling's post-solve yield off (contact impulses only)")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     backend.init_backend(args.backend)
     from dexpour_ti.robot.stress import random_target_scene, sphere_depths
 
-    sc = random_target_scene(args.num_envs, args.liquid, args.particles, seed=args.seed,
-                             mug_yield=not args.no_mug_yield)
-    yields = caps = 0
+    sc = random_target_scene(args.num_envs, args.liquid, args.particles, seed=args.seed)
+    clamps = capped = caps = 0
     worst_floor = worst_mug = -np.inf
     over = np.zeros(args.num_envs, bool)
     nan = False
     t0 = time.perf_counter()
     for k in tqdm(range(args.steps), desc="random targets", unit="step", mininterval=5.0):
         sc.advance(k)
-        yields += int(sc.robot.yield_count().sum())
+        clamps += int(sc.robot.limit_clamp_count().sum())
+        capped += int(sc.robot.depenetration_cap_count().sum())
         caps += int(sc.robot.friction_cap_count().sum())
         if k % args.check_every == 0 or k == args.steps - 1:
             q, qd = sc.robot.state()
@@ -64,13 +66,21 @@ def main() -> None:
             worst_floor, worst_mug = max(worst_floor, float(floor.max())), max(worst_mug, float(mug.max()))
             over |= (floor.max(axis=1) > LIMIT_M) | (mug.max(axis=1) > LIMIT_M)
     wall = time.perf_counter() - t0
+    # a flagged env whose state is finite and far out left the world (a mug knocked away rolls on),
+    # as opposed to one that blew up
+    pos, _ = sc.world.mug_pose()
+    x = sc.world.particle_positions()
+    edge = 0.9 * sc.world.cfg.world_half_extent
+    far = (np.abs(pos[:, :2]).max(axis=1) > edge) | (np.abs(x[..., :2]).max(axis=(1, 2)) > edge)
+    finite = np.isfinite(pos).all(axis=1) & np.isfinite(x).all(axis=(1, 2))
+    left = sc.world.blown_up_envs().astype(bool) & far & finite
     emit({
         "num_envs": args.num_envs, "steps": args.steps, "seed": args.seed, "liquid": args.liquid,
         "particles": sc.particles, "worst_floor_mm": round(worst_floor * 1e3, 3),
         "worst_mug_mm": round(worst_mug * 1e3, 3), "envs_over_2mm": int(over.sum()), "nan": bool(nan),
-        "blown_up_envs": int(sc.world.blown_up_envs().sum()), "wall_seconds": round(wall, 1),
+        "blown_up_envs": int(sc.world.blown_up_envs().sum()), "left_world_envs": int(left.sum()), "wall_seconds": round(wall, 1),
         "env_steps_per_s": round(args.num_envs * args.steps / wall, 1),
-        "mug_yield": not args.no_mug_yield, "yield_rounds": yields, "friction_caps": caps,
+        "limit_clamps": clamps, "depenetration_caps": capped, "friction_caps": caps,
     }, args.json)
 
 

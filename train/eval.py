@@ -25,7 +25,7 @@ if str(ROOT) not in sys.path:  # `python train/eval.py` from anywhere
     sys.path.insert(0, str(ROOT))
 
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc",
-           "episode_length", "coupling_fallback_rounds", "floor_projection_rounds", "friction_cone_clamps")
+           "episode_length", "joint_limit_clamps", "depenetration_caps", "friction_cone_clamps")
 
 
 def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int, seed: int,

@@ -204,7 +204,7 @@ class WorldConfig:
 class CouplerConfig:
     """Contacts of the driven collision spheres (the robot's) with the mug and the particles."""
 
-    max_depenetration_speed: float = 0.5
+    max_depenetration_speed: float = 1.0
     """Cap on how fast a sphere's overlap with the mug is resolved [m/s] (as PhysX's
     maxDepenetrationVelocity): per iteration at most this times h of correction."""
     friction_anchor_margin: float = 1e-3

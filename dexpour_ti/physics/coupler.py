@@ -1,13 +1,15 @@
 """Collision spheres driven by an outside body (the robot's links, a test's jaws), coupled two-way to
-the world's mug and particles. The coupler owns the spheres' state and every contact they make, and
-its `step` lists the control step's stages in order, the world's and its own. Design: docs/physics.md.
+the world's mug and particles and pushed out of its static shapes (floor, the bowl's stand, the bowl).
+The coupler owns the spheres' state and every contact they make, and its `step` lists the control
+step's stages in order, the world's and its own. Design: docs/physics.md.
 
-The body that drives the spheres (a subclass) implements two stages: `drive(k)` places the spheres
-for substep k (centres and effective inverse masses W = J A^-1 J^T) after reading the impulses the
-world gave them in the previous substep, and `after_solve(k)` answers what the iterations left. Per
-substep, each sphere near the mug is one contact of the solve: its normal impulse is shared between the
-mug's and the sphere's inverse masses, its friction anchored on the mug and Coulomb-clamped over
-the substep; each particle is pushed out of the spheres with its reaction kept per sphere. All sums
+The body that drives the spheres (a subclass) implements three stages: `drive(k)` places the spheres
+for substep k, `inverse_masses()` gives the listed ones their effective inverse masses W, and
+`after_solve(k)` takes the impulses the iterations gave them (rs_imp_sub). Per substep, each sphere
+near the mug is one contact of the solve: its normal impulse is shared between the mug's and the
+sphere's inverse masses (the mug's scaled by the give it showed, see rs_give), its friction anchored
+on the mug and Coulomb-clamped over the substep; a sphere in a static shape takes the whole
+correction; each particle is pushed out of the spheres with its reaction kept per sphere. All sums
 run in a fixed order (deterministic on the CPU).
 """
 
@@ -48,7 +50,16 @@ class Coupler:
         self.rs_anchor_next = ti.Vector.field(3, float, shape=(B, S))  # where it moves at the substep's end
         self.rs_normal_sub = ti.field(float, shape=(B, S))  # normal impulse from the mug, this substep
         self.rs_tang_sub = ti.Vector.field(3, float, shape=(B, S))  # tangential impulse from the mug, this substep
+        # the mug's measured give at each contact: how far its material point under the sphere moved
+        # away along the normal between two iterations, over how far the last impulse alone would have
+        # moved it (w_m dlam); in [0, 1], 1 for a new contact. It scales w_m in the next iteration, so a
+        # mug that the floor, the stand or another sphere holds is found stiff and the sphere gives way
+        self.rs_give = ti.field(float, shape=(B, S))
+        self.rs_give_pred = ti.field(float, shape=(B, S))  # w_m dlam of the last iteration [m], 0: none
+        self.rs_give_local = ti.Vector.field(3, float, shape=(B, S))  # that point, mug frame
+        self.rs_give_world = ti.Vector.field(3, float, shape=(B, S))  # and where it was then, world
         self.friction_capped = ti.field(ti.i32, shape=B)  # sphere-mug friction clamps to the cone, this step
+        self.depen_capped = ti.field(ti.i32, shape=B)  # contact-iterations resolved at the speed cap, this step
         self.rs_mu = ti.Vector.field(2, float, shape=B)  # sphere-mug Coulomb coefficients (static, dynamic)
         # where this substep's mug impulses will move the sphere (W P): the body realises it in the next
         # substep; the iterations see it now, so the sphere's share is not corrected twice
@@ -58,10 +69,13 @@ class Coupler:
         self.rs_near_count = ti.field(ti.i32, shape=B)
         self.rs_mug_near = ti.field(ti.i32, shape=(B, S))
         self.rs_mug_near_count = ti.field(ti.i32, shape=B)
-        self.rs_listed = ti.field(ti.i32, shape=(B, S))  # in either list: the spheres whose W the solve reads
+        self.rs_static_near = ti.field(ti.i32, shape=(B, S))  # and those within reach of the static shapes
+        self.rs_static_near_count = ti.field(ti.i32, shape=B)
+        self.rs_listed = ti.field(ti.i32, shape=(B, S))  # in any list: the spheres whose W the solve reads
         self.rs_listed_count = ti.field(ti.i32, shape=B)
         self.p_rs_index = ti.field(ti.i32, shape=(B, N))  # the sphere that pushed particle i last, or -1
         self.p_rs_imp = ti.Vector.field(3, float, shape=(B, N))  # and its impulse on that sphere
+        self.rs_give.fill(1.0)
         self.set_friction(None, world.cfg.static_friction, world.cfg.dynamic_friction)
 
     # ------------------------------------------------------------------ the body's stages
@@ -71,6 +85,10 @@ class Coupler:
     def inverse_masses(self) -> None:
         """The effective inverse mass rs_w of every sphere the broad phase listed (rs_listed); the solve
         reads no other. Default: rs_w as set (constant)."""
+
+    def after_iteration(self) -> None:
+        """After each iteration: the body may correct rs_pending (where the impulses so far will move
+        each sphere; the contacts add W P per impulse, which misses the pushes on its other spheres)."""
 
     def after_solve(self, k: int) -> None:
         """After substep k's iterations, before the velocities: what the body does with the result."""
@@ -92,7 +110,9 @@ class Coupler:
                 self._kernel_particle_pass(dx)  # dx, statics, spheres, mug: per particle
                 if world.has_mug:
                     self._kernel_mug_contacts()
-                self._kernel_mug_pass()  # impulses summed in order and applied; mug vs statics
+                self._kernel_static_contacts()
+                self._kernel_mug_pass()
+                self.after_iteration()  # impulses summed in order and applied; mug vs statics
             self.after_solve(k)
             world.velocities()
             self._kernel_end_substep()
@@ -104,6 +124,7 @@ class Coupler:
         """Clear the step's records; an env whose mug was placed (World.set_mug_pose) drops its contacts."""
         for i_env in range(self.num_envs):
             self.friction_capped[i_env] = 0
+            self.depen_capped[i_env] = 0
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
             self.rs_imp[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_mug_normal_imp[i_env, i_s] = 0.0
@@ -115,6 +136,7 @@ class Coupler:
         if self.world.mug_placed[i_env] == 1:
             self.world.mug_placed[i_env] = 0
             for i_s in range(self.num_spheres):
+                self.rs_give[i_env, i_s] = 1.0
                 self.rs_anchored[i_env, i_s] = 0  # the mug was moved: no contact persists,
                 self.rs_mug_normal_imp[i_env, i_s] = 0.0  # nor its record (the touch observation),
                 self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)  # nor the impulse the body feels next
@@ -138,6 +160,7 @@ class Coupler:
             self.rs_normal_sub[i_env, i_s] = 0.0
             self.rs_tang_sub[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
+            self.rs_give_pred[i_env, i_s] = 0.0
             self.rs_mug_lin[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_mug_ang[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_static_share[i_env, i_s] = ti.Vector.zero(float, 3)
@@ -151,11 +174,16 @@ class Coupler:
             hi += r + margin
             n = 0
             n_mug = 0
+            n_static = 0
             n_any = 0
             for i_s in range(self.num_spheres):
                 rs = self.rs_radius[i_env, i_s]
                 p = self.rs_pos[i_env, i_s]
                 listed = False
+                if rs > 0 and self._func_static_distance(i_env, p) < rs + margin:
+                    self.rs_static_near[i_env, n_static] = i_s
+                    n_static += 1
+                    listed = True
                 if rs > 0 and (p > lo - rs).all() and (p < hi + rs).all():
                     self.rs_near[i_env, n] = i_s
                     n += 1
@@ -172,6 +200,7 @@ class Coupler:
                     n_any += 1
             self.rs_near_count[i_env] = n
             self.rs_mug_near_count[i_env] = n_mug
+            self.rs_static_near_count[i_env] = n_static
             self.rs_listed_count[i_env] = n_any
 
     @ti.kernel
@@ -220,7 +249,18 @@ class Coupler:
                             w_m = 0.0
                         else:
                             w_m *= s_f * s_f
+                    # the give measured since the last iteration (see rs_give)
+                    if self.rs_give_pred[i_env, i_s] > 0:
+                        now = self.world.mug_com[i_env] + rot @ self.rs_give_local[i_env, i_s]
+                        moved = -(now - self.rs_give_world[i_env, i_s]).dot(nw)
+                        self.rs_give[i_env, i_s] = ti.min(ti.max(moved / self.rs_give_pred[i_env, i_s], 0.0), 1.0)
+                    w_model = w_m
                     w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
+                    # only for a push into the mug's support: elsewhere (a squeeze by the hand) the mug
+                    # is balanced by other spheres, not held, and must keep its own mobility; and not
+                    # for a sphere that cannot move (the robot's base), which leaves it all to the mug
+                    if w_s > 0 and c_f > 0:
+                        w_m *= self.rs_give[i_env, i_s]
                     if w_m + w_s > 0:
                         dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self.world._mug_point_prev(i_env, pc, rot))
                         # the overlap the approach made this substep, and at most max_depenetration_speed
@@ -228,7 +268,12 @@ class Coupler:
                         # substeps without launching the mug, a fast link pushes the mug, never through it
                         allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(nw), 0.0)
                         depth = rs - d
+                        if depth > allowed:
+                            self.depen_capped[i_env] += 1
                         dlam = ti.min(depth, allowed) / (w_m + w_s)
+                        self.rs_give_pred[i_env, i_s] = w_model * dlam
+                        self.rs_give_local[i_env, i_s] = rot.transpose() @ (pc - self.world.mug_com[i_env])
+                        self.rs_give_world[i_env, i_s] = pc
                         # where the sphere stuck on the mug: the anchor, or (a new contact) where the
                         # contact point was on the mug at the start of this substep
                         pa = pc - (dp - dp.dot(nw) * nw)
@@ -284,9 +329,46 @@ class Coupler:
                         self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp
             if not touching:
                 self.rs_anchored[i_env, i_s] = 0
+                self.rs_give[i_env, i_s] = 1.0
+                self.rs_give_pred[i_env, i_s] = 0.0
             self.rs_mug_lin[i_env, i_s] = lin
             self.rs_mug_ang[i_env, i_s] = ang
             self.rs_static_share[i_env, i_s] = share
+
+    @ti.func
+    def _func_static_distance(self, i_env, p):
+        """Distance [m] of point p to the nearest static shape (floor, the bowl's stand, the bowl)."""
+        d = 1e9
+        for which in ti.static(range(3)):
+            dw, _ = self.world.static_sdf(i_env, p, which)
+            d = ti.min(d, dw)
+        return d
+
+    @ti.kernel
+    def _kernel_static_contacts(self):
+        """Spheres vs the static shapes (floor, stand, bowl): a sphere that overlaps one is pushed out by
+        an impulse along the shape's normal through its own effective inverse mass (the shape does not
+        move), dlam = min(depth, allowed) / (n^T W n); the body feels it as every other contact impulse.
+        Frictionless. Only the spheres the broad phase listed as within reach of a static shape."""
+        for i_env, k_near in ti.ndrange(self.num_envs, self.num_spheres):
+            if k_near >= self.rs_static_near_count[i_env]:
+                continue
+            i_s = self.rs_static_near[i_env, k_near]
+            rs = self.rs_radius[i_env, i_s]
+            for which in ti.static(range(3)):
+                ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
+                d, n = self.world.static_sdf(i_env, ps, which)
+                if d < rs:
+                    w_s = n.dot(self.rs_w[i_env, i_s] @ n)
+                    if w_s > 0:
+                        dp = ps - self.rs_pos_prev[i_env, i_s]
+                        allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(n), 0.0)
+                        if rs - d > allowed:
+                            self.depen_capped[i_env] += 1
+                        imp = ti.min(rs - d, allowed) / w_s * n
+                        self.rs_imp[i_env, i_s] += imp
+                        self.rs_imp_sub[i_env, i_s] += imp
+                        self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp
 
     @ti.func
     def _func_sphere_particle(self, i_env, i_p):
@@ -387,6 +469,12 @@ class Coupler:
         """Per env: how often, over the last step, a sphere-mug contact's friction met the Coulomb cone
         (contact-iterations; the contact slid there), (num_envs,) int."""
         return self.friction_capped.to_numpy()
+
+    def depenetration_cap_count(self) -> np.ndarray:
+        """Per env: how often, over the last step, a sphere's overlap (with the mug or a static shape) was
+        deeper than max_depenetration_speed allowed to resolve in one iteration (contact-iterations; the
+        rest was left to the next), (num_envs,) int."""
+        return self.depen_capped.to_numpy()
 
     def sphere_impulses(self) -> np.ndarray:
         """Impulse the world gave each sphere over the last step [N s], (num_envs, spheres, 3)."""

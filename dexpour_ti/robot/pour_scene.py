@@ -84,7 +84,7 @@ class PourScene:
 def build_scene(num_envs: int, liquid: Liquid | str, *, fill: float = 0.7, num_proxies: int = MAX_PROXIES,
                 proxy_radius: float = 0.01, spacing: float = 0.01, capacity: int | None = None,
                 mug_position=constants.MUG_NOMINAL_POSITION, bowl_xy: tuple[float, float] | None = BOWL_NOMINAL_XY,
-                robot: bool = True, mug_yield: bool = True, mug: MugGeometry | None = None) -> PourScene:
+                robot: bool = True, mug: MugGeometry | None = None) -> PourScene:
     """Robot at home (if `robot`), mug standing at `mug_position` filled to `fill`, bowl at `bowl_xy`
     (None: no bowl). `capacity`: particles per env to allocate (default: what the fill needs; proxies:
     MAX_PROXIES, so that an env can be refilled with any count up to it)."""
@@ -107,6 +107,6 @@ def build_scene(num_envs: int, liquid: Liquid | str, *, fill: float = 0.7, num_p
     sc = PourScene(world, None, model, points, mass)
     sc.place_liquid(None, pos)
     if robot:
-        sc.robot = RobotInWorld(world, model, mug_yield=mug_yield)
+        sc.robot = RobotInWorld(world, model)
         sc.robot.reset(np.broadcast_to(constants.HOME_QPOS, (num_envs, constants.DOF)).copy())
     return sc

@@ -108,7 +108,8 @@ class ScriptedGrasp:
 @dataclass(frozen=True)
 class GraspLog:
     """Per control step: time [s], mug frame pose (num_envs, 3) / (num_envs, 4), palm SE3 per env,
-    particles inside the mug per env; over the run, per env: the coupling's post-solve yield rounds."""
+    particles inside the mug per env; over the run, per env: the deepest any robot sphere went into the
+    mug's solid [m] and the joints a contact pushed onto a stop (the coupling's limit clamps)."""
 
     times: list
     mug_pos: list
@@ -118,7 +119,8 @@ class GraspLog:
     world: object
     robot: object
     particles: int
-    yields: np.ndarray
+    deepest: np.ndarray
+    limit_clamps: np.ndarray
 
 
 def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float = 0.7, spacing: float = 0.01,
@@ -128,6 +130,7 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
     `callback(k, world, robot)` runs after every control step (pictures, progress)."""
     from dexpour_ti.physics.config import Liquid
     from dexpour_ti.robot.pour_scene import as_liquid, build_scene
+    from dexpour_ti.robot.stress import sphere_depths
 
     n_env = len(closes)
     mug_pos = np.array(constants.MUG_NOMINAL_POSITION)
@@ -137,7 +140,7 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
     world, robot, cfg = sc.world, sc.robot, sc.world.cfg
     scripts = [ScriptedGrasp(mug_pos, close=c) for c in closes]
     robot.reset(np.stack([s.q0 for s in scripts]))
-    log = GraspLog([], [], [], [], [], world, robot, sc.particles, np.zeros(n_env, np.int64))
+    log = GraspLog([], [], [], [], [], world, robot, sc.particles, np.zeros(n_env), np.zeros(n_env, np.int64))
     for k in range(int(round(duration / cfg.ctrl_dt))):
         t = (k + 1) * cfg.ctrl_dt
         robot.set_targets(np.stack([s.targets(t) for s in scripts]))
@@ -149,7 +152,8 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
         log.mug_quat.append(quat.copy())
         log.palms.append([ik.frame_pose(q[e]) for e in range(n_env)])
         log.in_mug.append(world.liquid_counts()["in_mug"].copy())
-        log.yields[:] += robot.yield_count()
+        log.deepest[:] = np.maximum(log.deepest, sphere_depths(robot)[1].max(axis=1))
+        log.limit_clamps[:] += robot.limit_clamp_count()
         if callback is not None:
             callback(k, world, robot)
     return log

@@ -45,18 +45,18 @@ class RandomTargetScene:
         self.robot.step()
 
 
-def random_target_scene(num_envs: int, liquid: str = "proxy", particles: int = 32, seed: int = 0, *,
-                        mug_yield: bool = True) -> RandomTargetScene:
+def random_target_scene(num_envs: int, liquid: str = "proxy", particles: int = 32,
+                        seed: int = 0) -> RandomTargetScene:
     """Robot at home, mug (filled to 70 % with `particles` proxy spheres or ~`particles` fluid particles)
-    standing at its nominal place, bowl aside. `mug_yield`: the coupling's post-solve yield on or off."""
+    standing at its nominal place, bowl aside."""
     liquid = as_liquid(liquid)
     mug = MugGeometry()
     if liquid == Liquid.FLUID:
         sc = build_scene(num_envs, liquid, fill=FILL, spacing=scene.spacing_for_count(mug, FILL, particles),
-                         bowl_xy=BOWL_XY, mug_yield=mug_yield, mug=mug)
+                         bowl_xy=BOWL_XY, mug=mug)
     else:
         sc = build_scene(num_envs, liquid, fill=FILL, num_proxies=particles, capacity=particles, bowl_xy=BOWL_XY,
-                         mug_yield=mug_yield, mug=mug)
+                         mug=mug)
     return RandomTargetScene(sc.world, sc.robot, sc.model, sc.particles, np.random.default_rng(seed))
 
 

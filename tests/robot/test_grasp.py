@@ -33,16 +33,22 @@ def _report(name, m):
           f"particles lost {m['particles_lost']}")
 
 
+def _report_contacts(name, run):
+    print(f"{name}: deepest robot sphere in the mug {run.deepest[0] * 1e3:.2f} mm, joints held at a stop "
+          f"by a contact {run.limit_clamps[0]}")
+
+
 def test_proxy_grasp_lifts_by_friction(proxy_run):
     m = hold_metrics(proxy_run, 0)
     _report("proxy grasp", m)
+    _report_contacts("proxy grasp", proxy_run)
     assert m["lift_m"] > 0.25  # the palm rose 0.3 m; the mug came along
     assert m["particles_lost"] == 0
     assert m["slip_m"] < 5e-3
     assert m["rotation_in_palm_deg"] < 5.0
     assert m["tilt_deg"] < 5.0
     assert not proxy_run.world.blown_up_envs().any()
-    assert proxy_run.yields[0] == 0  # contact impulses alone hold the mug: the fallback never fired
+    assert proxy_run.deepest[0] < 1e-3  # no sphere sank a millimetre into the mug (no projection exists)
 
 
 def test_open_hand_does_not_lift(proxy_run):
@@ -54,12 +60,13 @@ def test_open_hand_does_not_lift(proxy_run):
 def test_fluid_grasp_lifts_by_friction(fluid_run):
     m = hold_metrics(fluid_run, 0)
     _report("fluid grasp", m)
+    _report_contacts("fluid grasp", fluid_run)
     assert m["lift_m"] > 0.25
     assert m["particles_lost"] == 0
     assert m["slip_m"] < 5e-3
     assert m["rotation_in_palm_deg"] < 5.0
     assert m["tilt_deg"] < 5.0
-    assert fluid_run.yields[0] == 0
+    assert fluid_run.deepest[0] < 1e-3
 
 
 def test_fingertips_report_touch_while_holding(proxy_run):

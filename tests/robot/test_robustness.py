@@ -45,15 +45,13 @@ def test_sphere_depths_measure_overlap_exactly():
 
 def test_a_mug_that_cannot_move_stops_the_hand():
     """The palm driven 4 cm down into a mug that cannot move (kinematic: as pinned as a mug pressed
-    into the floor) stops on its rim through contact impulses alone, with no position projection (the
-    post-solve yield off, the floor's never needed): the palm's spheres carry the arm's effective
-    inverse mass into the solve, and the articulation feels the reaction as joint torque. With the
-    palm at rest on the rim, the mean contact torque on the arm balances the drives' (static
-    equilibrium; measured within 1e-4). The mug is held 3 cm above the floor, so that the fingers
-    hanging past its rim stay clear of the floor (standing on it, a fingertip reached the floor and
-    the floor's projection, not a contact torque, took part of the push). Without the arm's mass in
-    the solve (W = 0) the palm went 25 mm into the wall."""
-    sc = random_target_scene(1, "proxy", 1, seed=0, mug_yield=False)
+    into the floor) stops on its rim through contact impulses alone (the coupling has no position
+    projection): the palm's spheres carry the arm's effective inverse mass into the solve, and the
+    articulation feels the reaction as joint torque. With the palm at rest on the rim, the mean
+    contact torque on the arm balances the drives' (static equilibrium). The mug is held 3 cm above
+    the floor, so that the fingers hanging past its rim stay clear of the floor and only the mug
+    pushes back. Without the arm's mass in the solve (W = 0) the palm went 25 mm into the wall."""
+    sc = random_target_scene(1, "proxy", 1, seed=0)
     x0, lift = 0.55, 0.03
     sc.world.set_mug_pose(None, (x0, 0.0, lift), kinematic=True)
     sc.world.set_particles(None, np.array([[[x0, 0.0, lift + 0.03]]]))
@@ -61,7 +59,7 @@ def test_a_mug_that_cannot_move_stops_the_hand():
     q = constants.HOME_QPOS.copy()
     worst = 0.0
     contact, drive = np.zeros(constants.NUM_ARM_DOF), np.zeros(constants.NUM_ARM_DOF)
-    projections = 0
+    capped = 0
     for k in range(150):
         z = lift + 0.35 + (0.14 - 0.35) * min(k / 90, 1.0)  # palm centre to 4 cm below the rim
         q, _ = ik.solve_pose(q, pin.SE3(down, np.array([x0, 0.0, z])), iters=30)
@@ -72,14 +70,14 @@ def test_a_mug_that_cannot_move_stops_the_hand():
             arm = slice(0, constants.NUM_ARM_DOF)
             contact += sc.robot.contact_torque()[0, arm] / 30
             drive += sc.robot.drive_torque()[0, arm] / 30
-        projections += int(sc.robot.floor_projection_count().sum() + sc.robot.yield_count().sum())
+        capped += int(sc.robot.depenetration_cap_count().sum())
     final = float(sphere_depths(sc.robot)[1].max())
     balance = np.linalg.norm(contact + drive) / np.linalg.norm(drive)
-    print(f"hand on a pinned mug: deepest sphere {worst * 1e3:.2f} mm, at the end {final * 1e3:.2f} mm, floor "
-          f"and yield projection rounds {projections}; mean arm "
+    print(f"hand on a pinned mug: deepest sphere {worst * 1e3:.2f} mm, at the end {final * 1e3:.2f} mm, "
+          f"overlaps past one iteration's depenetration {capped}; mean arm "
           f"drive torque {np.round(drive, 1)} N m, contact torque {np.round(contact, 1)} N m (off by {balance:.1%})")
     assert final > -0.0005  # still on the rim (within half a millimetre)
     assert worst < 0.002
-    assert projections == 0  # no projection of any kind, yield or floor, in the whole run
+    assert capped == 0  # every overlap resolved within the iteration it appeared in
     assert np.abs(drive[1]) > 20.0  # the shoulder drive is pushing down hard
     assert balance < 0.01

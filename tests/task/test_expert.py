@@ -43,8 +43,8 @@ def test_expert_pours_proxies_into_the_bowl(episode):
     assert fi["align_success"] and fi["grasp_success"]
     assert fi["max_cup_height"] > 0.5  # the paper's "lift to at least 0.5 m"
     assert first["lambda"] < first["mu"] < first["v"] < first["rho"]  # the stages in order
-    # contact impulses alone: the coupling's fallback and the floor's projection never fired
-    assert fi["coupling_fallback_rounds"] == 0 and fi["floor_projection_rounds"] == 0
+    # no overlap was ever deeper than one iteration's depenetration (there is no projection to hide one)
+    assert fi["depenetration_caps"] == 0
 
 
 def test_every_stage_contributes(episode):
