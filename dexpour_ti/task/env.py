@@ -108,8 +108,7 @@ class DexPourVecEnv(VectorEnv):
         self.empty_steps = np.zeros(B, np.int64)
         self.fell_ever = np.zeros(B, bool)  # the mug lay on the floor / left the workspace during the episode
         self.left_ever = np.zeros(B, bool)
-        # the coupling's counted corrections over the episode: post-solve fallback rounds (the robot moved
-        # out of a mug that could not take its push), floor / stand projection rounds, friction-cone clamps
+        # the coupling's counted limits over the episode (COUPLING_COUNTS)
         self.ep_counts = {k: np.zeros(B, np.int64) for k in COUPLING_COUNTS}
         self.settle_steps = max(int(round(cfg.settle_seconds / self.ctrl_dt)), 1)
         self.mug_vel_prev = np.zeros((B, 3))
