@@ -1,6 +1,6 @@
 """The coupler: a sphere's contact with the mug exchanges momentum and nothing else (a ball hitting a
-free mug in zero gravity conserves the pair's linear momentum), and spheres that touch nothing leave
-the world's own step exactly as it is."""
+free mug in zero gravity conserves the pair's linear momentum), spheres that touch nothing leave the
+world's own step exactly as it is, and a sphere rests on the floor by impulses that carry its weight."""
 
 from __future__ import annotations
 
@@ -64,3 +64,26 @@ def test_spheres_that_touch_nothing_change_nothing():
     for a, b in zip(alone.mug_pose(), coupled.mug_pose()):
         np.testing.assert_array_equal(a, b)
     assert np.abs(spheres.sphere_impulses()).max() == 0.0
+
+
+def test_a_ball_rests_on_the_floor_by_impulses_alone():
+    """A ball under its weight, dropped from 5 cm, comes to rest on the floor through the coupler's
+    static contacts (nothing projects it out): after 0.5 s it overlaps the floor by under 0.05 mm, is
+    at rest, and the floor's mean force on it over the last step is its weight (Newton's third law
+    through the impulses, within 0.5 %)."""
+    cfg = WorldConfig(num_envs=1, max_particles=0, liquid=Liquid.PROXY, mug=None, gravity=(0.0, 0.0, 0.0))
+    world = World(cfg)
+    weight = np.array([0.0, 0.0, -BALL_MASS * 9.81])
+    start = np.array([[[0.3, 0.0, BALL_RADIUS + 0.05]]])
+    ball = PointMasses(world, start, BALL_MASS, BALL_RADIUS, force=weight)
+    for _ in range(30):
+        ball.step()
+    x_end = ball.x_pred + ball.rs_imp_sub.to_numpy() / BALL_MASS  # where the last substep's solve put it
+    z = x_end[0, 0, 2]
+    force = ball.sphere_impulses()[0, 0] / (cfg.dt ** 2 * cfg.substeps)
+    v = (x_end - ball.x_start)[0, 0] / cfg.dt
+    print(f"ball on the floor: overlap {(BALL_RADIUS - z) * 1e3:.4f} mm, speed {np.linalg.norm(v):.2e} m/s, "
+          f"floor force {force} N against a weight of {-weight[2]:.4f} N")
+    assert abs(BALL_RADIUS - z) < 5e-5
+    assert np.linalg.norm(v) < 1e-3
+    np.testing.assert_allclose(force, -weight, rtol=5e-3, atol=1e-4)
