@@ -52,8 +52,8 @@ class Coupler:
         self.rs_tang_sub = ti.Vector.field(3, float, shape=(B, S))  # tangential impulse from the mug, this substep
         # the mug's measured give at each contact: how far its material point under the sphere moved
         # away along the normal between two iterations, over how far the last impulse alone would have
-        # moved it (w_m dlam); in [0, 1], 1 for a new contact. It scales w_m in the next iteration, so a
-        # mug that the floor, the stand or another sphere holds is found stiff and the sphere gives way
+        # moved it (w_m dlam); in [0, 1], 1 for a new contact. For a push into the mug's support it scales
+        # w_m in the next iteration, so a mug the support holds is found stiff and the sphere gives way
         self.rs_give = ti.field(float, shape=(B, S))
         self.rs_give_pred = ti.field(float, shape=(B, S))  # w_m dlam of the last iteration [m], 0: none
         self.rs_give_local = ti.Vector.field(3, float, shape=(B, S))  # that point, mug frame
@@ -111,8 +111,8 @@ class Coupler:
                 if world.has_mug:
                     self._kernel_mug_contacts()
                 self._kernel_static_contacts()
-                self._kernel_mug_pass()
-                self.after_iteration()  # impulses summed in order and applied; mug vs statics
+                self._kernel_mug_pass()  # impulses summed in order and applied; mug vs statics
+                self.after_iteration()
             self.after_solve(k)
             world.velocities()
             self._kernel_end_substep()
@@ -267,10 +267,7 @@ class Coupler:
                         # * h more per iteration: a deep overlap (a finger at its stop) resolves over
                         # substeps without launching the mug, a fast link pushes the mug, never through it
                         allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(nw), 0.0)
-                        depth = rs - d
-                        if depth > allowed:
-                            self.depen_capped[i_env] += 1
-                        dlam = ti.min(depth, allowed) / (w_m + w_s)
+                        dlam = self._func_capped_depth(i_env, rs - d, allowed) / (w_m + w_s)
                         self.rs_give_pred[i_env, i_s] = w_model * dlam
                         self.rs_give_local[i_env, i_s] = rot.transpose() @ (pc - self.world.mug_com[i_env])
                         self.rs_give_world[i_env, i_s] = pc
@@ -336,6 +333,14 @@ class Coupler:
             self.rs_static_share[i_env, i_s] = share
 
     @ti.func
+    def _func_capped_depth(self, i_env, depth, allowed):
+        """The part of an overlap one iteration resolves, min(depth, allowed); a cap that bites is
+        counted in depen_capped[env]."""
+        if depth > allowed:
+            self.depen_capped[i_env] += 1
+        return ti.min(depth, allowed)
+
+    @ti.func
     def _func_static_distance(self, i_env, p):
         """Distance [m] of point p to the nearest static shape (floor, the bowl's stand, the bowl)."""
         d = 1e9
@@ -363,9 +368,7 @@ class Coupler:
                     if w_s > 0:
                         dp = ps - self.rs_pos_prev[i_env, i_s]
                         allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(n), 0.0)
-                        if rs - d > allowed:
-                            self.depen_capped[i_env] += 1
-                        imp = ti.min(rs - d, allowed) / w_s * n
+                        imp = self._func_capped_depth(i_env, rs - d, allowed) / w_s * n
                         self.rs_imp[i_env, i_s] += imp
                         self.rs_imp_sub[i_env, i_s] += imp
                         self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp

@@ -29,11 +29,11 @@ from dexpour_ti.robot.dynamics import ArticulationDynamics, cholesky_factor, cho
 from dexpour_ti.robot.model import RobotModel
 
 STOP_TOLERANCE = 1.0e-6
-"""[rad] A finger joint this close to a limit counts as resting on its stop."""
+"""[rad] A joint this close to a limit counts as resting on its stop."""
 STOP_BAND = 1.0e-2
 """[rad] A joint the last substep's contacts pushed towards a stop this close to it is held by the stop."""
 STOP_LOCK = 1.0e6
-"""[kg m^2] Added to a finger joint's diagonal of the 4 x 4 block behind W when it rests on its stop."""
+"""[kg m^2] Added to a joint's diagonal of its block behind W (and the response) when a stop holds it."""
 
 
 @ti.data_oriented
@@ -50,6 +50,7 @@ class RobotInWorld(Coupler):
         self.h = world.cfg.dt
         self.gravity_compensation = gravity_compensation
         self.jac = ti.Vector.field(3, ti.f64, shape=(B, model.num_spheres, model.dof))  # d centre / d q_j, listed
+        self.pushed = ti.field(ti.i32, shape=B)  # _kernel_pending found impulses: jn, work hold their response
         self.push_dir = ti.field(ti.i32, shape=(B, model.dof))  # sign of the last contact step dq per joint
         self.limit_clamps = ti.field(ti.i32, shape=B)  # joints a contact impulse pushed onto a stop, this step
         self.tau_contact = ti.field(ti.f64, shape=(B, model.dof))  # sums over the step's substeps [N m]:
@@ -91,7 +92,7 @@ class RobotInWorld(Coupler):
         for i_env, i_d in ti.ndrange(self.num_envs, D):
             self.tau_drive[i_env, i_d] += self.dyn.applied[i_env, i_d]
         for i_env in range(self.num_envs):
-            if self.rs_listed_count[i_env] == 0 or self._func_block_response(i_env) == 0:
+            if self.pushed[i_env] == 0:  # (jn and work: the last iteration's _kernel_pending, the same impulses)
                 for j in range(D):
                     self.push_dir[i_env, j] = 0
                 continue
@@ -159,7 +160,9 @@ class RobotInWorld(Coupler):
         (two fingertip spheres pushed at once do not each resolve the same overlap)."""
         D = ti.static(self.dyn.dof)
         for i_env in range(self.num_envs):
+            self.pushed[i_env] = 0
             if self.rs_listed_count[i_env] > 0 and self._func_block_response(i_env) == 1:
+                self.pushed[i_env] = 1
                 for k in range(self.rs_listed_count[i_env]):
                     i_s = self.rs_listed[i_env, k]
                     d = ti.Vector.zero(ti.f64, 3)
@@ -247,12 +250,11 @@ class RobotInWorld(Coupler):
                 if self.kin.ancestor[i_l, j] == 1:
                     col = self._func_jacobian_column(i_env, j, p)
                 self.jac[i_env, i_s, j] = col
-            jac_a = ti.Matrix.zero(ti.f64, 3, NA)
+            jac_a = ti.Matrix.zero(ti.f64, 3, NA)  # the columns just stored (zero off the chain)
             for a in ti.static(range(NA)):
-                if self.kin.ancestor[i_l, a] == 1:
-                    col = self._func_jacobian_column(i_env, a, p)
-                    for k in ti.static(range(3)):
-                        jac_a[k, a] = col[k]
+                col = self.jac[i_env, i_s, a]
+                for k in ti.static(range(3)):
+                    jac_a[k, a] = col[k]
             minv = ti.Matrix.zero(ti.f64, NA, NA)
             for a, b in ti.static(ti.ndrange(NA, NA)):
                 minv[a, b] = self.arm_minv[i_env, a, b]
@@ -261,11 +263,9 @@ class RobotInWorld(Coupler):
             if f >= 0:
                 jac = ti.Matrix.zero(ti.f64, 3, 4)
                 for a in ti.static(range(4)):
-                    j = constants.NUM_ARM_DOF + 4 * f + a
-                    if self.kin.ancestor[i_l, j] == 1:
-                        col = self._func_jacobian_column(i_env, j, p)
-                        for k in ti.static(range(3)):
-                            jac[k, a] = col[k]
+                    col = self.jac[i_env, i_s, constants.NUM_ARM_DOF + 4 * f + a]
+                    for k in ti.static(range(3)):
+                        jac[k, a] = col[k]
                 w += jac @ self.finger_minv[i_env, f] @ jac.transpose()
             self.rs_w[i_env, i_s] = ti.cast(w, ti.f32)
 
