@@ -5,14 +5,16 @@ for the step's stages; here the three that are the robot's).
   1. the articulation steps (PD drives + gravity feed-forward, implicit, effort- and velocity-limited);
   2. the spheres' new centres to the solve (where the drives alone would take them);
 `inverse_masses`, after the coupler's broad phase:
-  3. the effective inverse masses W = J A_b^-1 J^T of the spheres it listed (A_b block-diagonal: the
-     arm's 7 x 7 block with the hand locked, each finger's 4 x 4; a joint resting on a stop, or pushed
-     towards one within STOP_BAND by the last contacts, locked): the solve shares each contact impulse
-     (with the mug, the particles, the floor, the stand, the bowl) between the sphere and the other side;
+  3. the implicit system A (M + the drives' implicit terms; a joint resting on a stop, or pushed towards
+     one within STOP_BAND by the last contacts, locked) factored, and the effective inverse masses
+     W = J A_b^-1 J^T of the spheres it listed from its blocks (A_b: the arm's 7 x 7 with the hand
+     locked, each finger's 4 x 4): the solve shares each contact impulse (with the mug, the particles,
+     the floor, the stand, the bowl) between the sphere and the other side by W;
+  after each iteration: where the impulses so far move every listed sphere, through A's factor;
 `after_solve`:
-  4. the substep's impulses on the spheres move the articulation through the same A_b (XPBD: dq and
-     dq / h): every sphere ends where the solve put it, the joint velocities carry the impulse on,
-     and the drives feel the contacts as the state they start the next substep from.
+  4. the substep's impulses on the spheres move the articulation through A's factor (XPBD: dq and
+     dq / h): every sphere ends where the last iteration put it, the joint velocities carry the impulse
+     on, and the drives feel the contacts as the state they start the next substep from.
 There is no position projection: a pinned mug, the floor and a stop stop the arm by impulses alone.
 So a finger pushes the mug only as hard as its drive (0.5 N m per joint) allows, and the mug pushes
 back on the fingers and the arm; nothing attaches the mug to the hand.
@@ -33,7 +35,7 @@ STOP_TOLERANCE = 1.0e-6
 STOP_BAND = 1.0e-2
 """[rad] A joint the last substep's contacts pushed towards a stop this close to it is held by the stop."""
 STOP_LOCK = 1.0e6
-"""[kg m^2] Added to a joint's diagonal of its block behind W (and the response) when a stop holds it."""
+"""[kg m^2] Added to a joint's diagonal of the implicit system (and of its blocks behind W) when a stop holds it."""
 
 
 @ti.data_oriented
@@ -69,9 +71,9 @@ class RobotInWorld(Coupler):
         self.sphere_finger.from_numpy(finger)
         self.finger_minv = ti.Matrix.field(4, 4, ti.f64, shape=(B, 4))
         A = constants.NUM_ARM_DOF
-        self.arm_a = ti.field(ti.f64, shape=(B, A, A))  # the arm's block of the implicit system, factored
-        self.arm_minv = ti.field(ti.f64, shape=(B, A, A))  # its inverse (the hand locked to the palm)
+        self.arm_minv = ti.field(ti.f64, shape=(B, A, A))  # the arm's block's inverse (the hand locked to the palm)
         self.arm_e = ti.field(ti.f64, shape=(B, A))
+        self.a_full = ti.field(ti.f64, shape=(B, D, D))  # the implicit system with the stops' locks, factored
         self.arm_x = ti.field(ti.f64, shape=(B, A))
         self.work = ti.field(ti.f64, shape=(B, D))
         self.jn = ti.field(ti.f64, shape=(B, D))
@@ -83,10 +85,10 @@ class RobotInWorld(Coupler):
     @ti.kernel
     def _kernel_apply_impulses(self, h: ti.f64, inv_h2: ti.f64):
         """The substep's contact impulses on the spheres move the articulation now (XPBD: the position
-        change and the velocity change dq / h of one impulse): dq = A_b^-1 sum_s J_s^T P_s through the same
-        block inverses that gave the solve each sphere's W (the arm's 7 x 7, each finger's 4 x 4), so
-        a sphere ends where the solve expected it to. A joint the step would push past its stop stops
-        there (counted: `limit_clamps`). Then the env's kinematics and sphere centres are current again.
+        change and the velocity change dq / h of one impulse): dq = A^-1 sum_s J_s^T P_s through the
+        implicit system's factor (the whole chain: a finger's push moves the arm, and back), so a sphere
+        ends where the last iteration's `_kernel_pending` put it. A joint the step would push past its
+        stop stops there (counted: `limit_clamps`). Then the env's kinematics and sphere centres are current again.
         Serial per env."""
         D = ti.static(self.dyn.dof)
         for i_env, i_d in ti.ndrange(self.num_envs, D):
@@ -125,9 +127,8 @@ class RobotInWorld(Coupler):
     @ti.func
     def _func_block_response(self, i_env):
         """jn = sum_s J_s^T P_s over the listed spheres (the substep's impulses so far, rs_imp_sub) and
-        work = A_b^-1 jn, the joint step they make through W's block inverses. Returns whether any
-        sphere was pushed."""
-        NA = ti.static(constants.NUM_ARM_DOF)
+        work = A^-1 jn, the joint step they make through the implicit system's factor. Returns whether
+        any sphere was pushed."""
         D = ti.static(self.dyn.dof)
         for j in range(D):
             self.jn[i_env, j] = 0.0
@@ -140,22 +141,12 @@ class RobotInWorld(Coupler):
                 for j in range(D):
                     self.jn[i_env, j] += self.jac[i_env, i_s, j].dot(imp)
         if pushed == 1:
-            for i in range(D):
-                dq = ti.cast(0.0, ti.f64)
-                if i < NA:
-                    for j in range(NA):
-                        dq += self.arm_minv[i_env, i, j] * self.jn[i_env, j]
-                else:
-                    f = (i - NA) // 4
-                    a = (i - NA) % 4
-                    for b in ti.static(range(4)):
-                        dq += self.finger_minv[i_env, f][a, b] * self.jn[i_env, NA + 4 * f + b]
-                self.work[i_env, i] = dq
+            cholesky_solve(self.a_full, i_env, self.jn, self.work, D)
         return pushed
 
     @ti.kernel
     def _kernel_pending(self):
-        """After each iteration: where the impulses so far will move each listed sphere, J_s A_b^-1
+        """After each iteration: where the impulses so far will move each listed sphere, J_s A^-1
         sum_t J_t^T P_t, so the next iteration sees every sphere of the chain moved by every push on it
         (two fingertip spheres pushed at once do not each resolve the same overlap)."""
         D = ti.static(self.dyn.dof)
@@ -198,28 +189,31 @@ class RobotInWorld(Coupler):
 
     @ti.kernel
     def _kernel_inverse_masses(self, h: ti.f64):
-        """The effective inverse masses of the spheres the broad phase listed (of envs that listed any).
+        """The implicit system's factor and the effective inverse masses of the spheres the broad phase
+        listed (of envs that listed any).
 
-        W_s = J_s A^-1 J_s^T with A^-1 taken block-diagonal: the arm's 7 x 7 block (M_aa with the hand
-        locked to the palm, plus the drives' implicit terms) and each finger's 4 x 4 block (its base
-        held, its joints resting on a stop locked). An arm or palm sphere gets the arm's part, a finger
-        sphere both parts; the base link (bolted to the floor) none. The articulation takes the impulses
-        through the same blocks (`_kernel_apply_impulses`)."""
+        A = M + the drives' implicit terms + a lock on each joint a stop holds, factored A = L L^T: the
+        response to the contacts (`_func_joint_response`). W_s = J_s A_b^-1 J_s^T from A's blocks: the
+        arm's 7 x 7 (M_aa with the hand locked to the palm: L's leading block is its factor) and each
+        finger's 4 x 4 (its base held). An arm or palm sphere gets the arm's part, a finger sphere both
+        parts; the base link (bolted to the floor) none. W only shares each correction between a sphere
+        and the other side within an iteration; where the sphere then stands comes from A's factor."""
         NA = ti.static(constants.NUM_ARM_DOF)
+        D = ti.static(self.dyn.dof)
         for i_env in range(self.num_envs):
             if self.rs_listed_count[i_env] == 0:
                 continue
-            for i, j in ti.ndrange(NA, NA):
-                self.arm_a[i_env, i, j] = self.dyn.M[i_env, i, j]
+            for i, j in ti.ndrange(D, D):
+                self.a_full[i_env, i, j] = self.dyn.M[i_env, i, j]
                 if i == j:
-                    self.arm_a[i_env, i, j] += self._func_implicit_diag(i_env, i, h)
+                    self.a_full[i_env, i, j] += self._func_implicit_diag(i_env, i, h)
                     if self._func_held_by_stop(i_env, i):
-                        self.arm_a[i_env, i, j] += STOP_LOCK
-            cholesky_factor(self.arm_a, i_env, NA)
+                        self.a_full[i_env, i, j] += STOP_LOCK
+            cholesky_factor(self.a_full, i_env, D)
             for c in range(NA):
                 for i in range(NA):
                     self.arm_e[i_env, i] = 1.0 if i == c else 0.0
-                cholesky_solve(self.arm_a, i_env, self.arm_e, self.arm_x, NA)
+                cholesky_solve(self.a_full, i_env, self.arm_e, self.arm_x, NA)
                 for i in range(NA):
                     self.arm_minv[i_env, i, c] = self.arm_x[i_env, i]
         for i_env, f in ti.ndrange(self.num_envs, 4):

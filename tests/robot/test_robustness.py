@@ -48,12 +48,10 @@ def test_a_mug_that_cannot_move_stops_the_hand():
     into the floor) stops on its rim through contact impulses alone (the coupling has no position
     projection): the palm's spheres carry the arm's effective inverse mass into the solve, and the
     articulation feels the reaction as joint torque. With the palm at rest on the rim, the mean
-    contact torque on the arm balances the drives' (static equilibrium) up to the arm-hand inertia
-    coupling that the block-diagonal response leaves out (the impulses step the arm with the hand
-    locked to the palm and each finger with its base held: measured 7.3 %; through the full system
-    the balance is exact, 0.1 %). The mug is held 3 cm above the floor, so that the fingers hanging
-    past its rim stay clear of the floor and only the mug pushes back. Without the arm's mass in the
-    solve (W = 0) the palm went 25 mm into the wall."""
+    contact torque on the arm balances the drives' (static equilibrium; measured 0.4 %: the response
+    goes through the whole implicit system, the arm-hand inertia coupling included). The mug is held
+    3 cm above the floor, so that the fingers hanging past its rim stay clear of the floor and only the
+    mug pushes back. Without the arm's mass in the solve (W = 0) the palm went 25 mm into the wall."""
     sc = random_target_scene(1, "proxy", 1, seed=0)
     x0, lift = 0.55, 0.03
     sc.world.set_mug_pose(None, (x0, 0.0, lift), kinematic=True)
@@ -83,4 +81,4 @@ def test_a_mug_that_cannot_move_stops_the_hand():
     assert worst < 0.002
     assert capped == 0  # every overlap resolved within the iteration it appeared in
     assert np.abs(drive[1]) > 20.0  # the shoulder drive is pushing down hard
-    assert balance < 0.1
+    assert balance < 0.01
