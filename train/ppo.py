@@ -33,7 +33,8 @@ from train.presets import PRESETS, PPOSettings, TrainPreset, preset as get_prese
 
 EPISODE_KEYS = ("episode_return", "episode_length", "transfer_efficiency", "spilled_fraction", "align_success",
                 "grasp_success", "rmse_cup_acc", "max_cup_height", "success", "gate_lambda", "gate_mu", "gate_v",
-                "gate_rho")
+                "gate_rho", "blown", "fallen", "left")
+"""Per iteration, the mean over the episodes that ended (for flags: the rate), in progress.csv and TensorBoard."""
 TRAIN_KEYS = {"kl": "train/approx_kl", "clip_fraction": "train/clip_fraction", "value_loss": "train/value_loss",
               "policy_loss": "train/policy_gradient_loss", "entropy_loss": "train/entropy_loss", "std": "train/std",
               "explained_variance": "train/explained_variance"}

@@ -35,9 +35,14 @@ class Gates:
     c_finger: int = 4
     """mu: number of fingers (of 4) that must touch the mug."""
     h_lift: float = 0.15
-    """v: height of the mug's bottom above the floor [m]."""
+    """v: how far the mug has been raised: its lowest point above the floor [m]."""
     d_pour: float = 0.17
-    """rho: distance from the mug's opening to the target (bowl rim centre) [m]."""
+    """rho: distance from the mug's opening to the pour target [m]."""
+    pour_above_rim: float = 0.18
+    """The pour target lies this far above the bowl's rim centre [m]: where the opening of an upright mug
+    stands when its bottom is level with the rim (the mug's height), so rho fires as the mug reaches the
+    pour pose over the bowl, before it tilts (measured to the rim centre itself, rho fired only with the
+    mug tipped far past the 45 deg where r_tilt peaks, and r_tilt was never earned)."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -21,9 +21,8 @@ from dexpour_ti.physics import scene
 from dexpour_ti.physics.config import Liquid, MugGeometry
 from dexpour_ti.robot import constants, ik
 from dexpour_ti.robot.pour_scene import build_scene, liquid_points
-from dexpour_ti.task import rewards
+from dexpour_ti.task import metrics, rewards
 from dexpour_ti.task.config import MOTION_TERMS, TERM_NAMES, TaskConfig
-from dexpour_ti.task.metrics import EpisodeTracker
 
 D = constants.DOF
 NUM_HAND_DOF = D - constants.NUM_ARM_DOF
@@ -83,6 +82,7 @@ class DexPourVecEnv(VectorEnv):
         n_obs = max(s.stop for s in self.layout.values())
         self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (B, n_obs), np.float32)
+        self._obs_last = np.zeros((B, n_obs), np.float32)  # each env's last finite observation
         self.joint_scale = np.array([cfg.arm_action_scale] * constants.NUM_ARM_DOF
                                     + [cfg.hand_action_scale] * NUM_HAND_DOF)
         # robot bookkeeping
@@ -114,7 +114,7 @@ class DexPourVecEnv(VectorEnv):
         self.mug_vel_prev = np.zeros((B, 3))
         self.bowl_xy = np.tile(np.asarray(cfg.bowl_nominal_xy, float), (B, 1))
         self.particle_count = np.zeros(B, np.int64)
-        self.tracker = EpisodeTracker(B, list(TERM_NAMES))
+        self.tracker = metrics.EpisodeTracker(B, list(TERM_NAMES))
         self._palm_targets: list[pin.SE3 | None] = [None] * B
         self._last = None
 
@@ -146,6 +146,7 @@ class DexPourVecEnv(VectorEnv):
         self.reset_envs(env_ids)
         self._reward_state()
         obs = self._observe()
+        self._obs_last = obs.copy()
         return obs, {}
 
     def reset_envs(self, env_ids: np.ndarray) -> None:
@@ -233,20 +234,23 @@ class DexPourVecEnv(VectorEnv):
         obs = self._observe()
         bad_obs = ~np.isfinite(obs).all(axis=1)
         blown |= bad_obs
+        obs[blown] = self._obs_last[blown]  # its last finite observation: the value bootstraps from there
         mug_xy = np.linalg.norm(st.mug_pos[:, :2], axis=1)
-        fallen = (st.mug_pos[:, 2] < 0.05) & (st.mug_axis[:, 2] < np.cos(np.radians(60.0)))
+        fallen = ((rewards.cup_height(st) < metrics.FALLEN_HEIGHT)
+                  & (st.mug_axis[:, 2] < np.cos(np.radians(metrics.UPRIGHT_TILT_DEG))))
         left = mug_xy > self.cfg.workspace_radius
         self.fell_ever |= fallen
         self.left_ever |= left
         empty = in_mug <= self.cfg.success_in_mug_fraction
         self.empty_steps = np.where(empty, self.empty_steps + 1, 0)
         success = (self.empty_steps >= self.settle_steps) & (in_bowl > spilled)
-        terminated = success | blown
+        terminated = success
         if self.cfg.end_on_failure:
-            terminated |= fallen | left
-        truncated = (self.steps >= self.max_steps) & ~terminated
+            terminated = terminated | fallen | left
+        # a blown-up env is cut off, not ended: a terminal reward of 0 would be a way out of the penalties
+        terminated &= ~blown
+        truncated = ((self.steps >= self.max_steps) | blown) & ~terminated
         reward = np.where(blown, 0.0, rew.total)
-        obs[blown] = 0.0
         self.tracker.update(rew, st, in_bowl, spilled, blown)
         step_counts = {"joint_limit_clamps": self.robot.limit_clamp_count(),
                        "depenetration_caps": self.robot.depenetration_cap_count(),
@@ -276,6 +280,7 @@ class DexPourVecEnv(VectorEnv):
                 self.reset_envs(ids)
                 self._reward_state()  # the restarted envs' state, for last_state()
                 obs[ids] = self._observe()[ids]
+        self._obs_last = obs.copy()
         return obs, reward.astype(np.float64), terminated, truncated, info
 
     # ------------------------------------------------------------------ reading the state
@@ -296,7 +301,8 @@ class DexPourVecEnv(VectorEnv):
         centroid = (x * active[..., None]).sum(axis=1) / np.maximum(n, 1)[:, None]
         acc = (vel - self.mug_vel_prev) / self.ctrl_dt
         self.mug_vel_prev = vel.astype(np.float64)
-        target = np.concatenate([self.bowl_xy, np.full((self.num_envs, 1), self.bowl.rim_height)], axis=1)
+        rim = np.concatenate([self.bowl_xy, np.full((self.num_envs, 1), self.bowl.rim_height)], axis=1)
+        target = rim + np.array([0.0, 0.0, self.cfg.gates.pour_above_rim])  # the reward's pour target
         st = rewards.RewardState(
             palm=links[:, self.palm_link].astype(np.float64), tips=links[:, self.tip_links].astype(np.float64),
             mug_pos=pos.astype(np.float64), mug_axis=axis, mug_vel=vel.astype(np.float64),
@@ -305,7 +311,7 @@ class DexPourVecEnv(VectorEnv):
             in_bowl_fraction=counts["in_bowl"] / np.maximum(self.particle_count, 1), mug_radius=self.mug.outer_radius,
             mug_height=self.mug.height)
         self._last = {"state": st, "q": q, "qd": qd, "quat": quat, "counts": counts, "centroid": centroid,
-                      "tip_contact": touch["fingertip_contact"]}
+                      "bowl_rim": rim, "tip_contact": touch["fingertip_contact"]}
         return st
 
     def _observe(self) -> np.ndarray:
@@ -314,7 +320,7 @@ class DexPourVecEnv(VectorEnv):
         st = L["state"]
         parts = {"q": L["q"], "qd": L["qd"], "fingertips": st.tips.reshape(self.num_envs, 12),
                  "mug_pos": st.mug_pos, "mug_quat": L["quat"], "mug_vel": st.mug_vel, "mug_omega": st.mug_omega,
-                 "target": st.target, "liquid_centroid": L["centroid"] - st.grasp_point,
+                 "target": L["bowl_rim"], "liquid_centroid": L["centroid"] - st.grasp_point,
                  "fingertip_touch": L["tip_contact"], "prev_action": self.prev_action,
                  "joint_targets": self.targets, "time": (self.steps * self.ctrl_dt / TIME_OBS_SCALE_S)[:, None]}
         obs = np.zeros(self.observation_space.shape, np.float32)

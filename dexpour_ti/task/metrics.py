@@ -6,8 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 
-#: The mug counts as lifted (off the floor) above this height of its bottom [m].
+from dexpour_ti.task import rewards
+
+#: The mug counts as lifted (off the floor) when its lowest point is above this height [m].
 LIFTED_HEIGHT = 0.02
+#: A mug tilted more than this from vertical [deg] is not held upright (grasp success needs upright) and,
+#: with its lowest point within FALLEN_HEIGHT of the floor, has fallen.
+UPRIGHT_TILT_DEG = 60.0
+FALLEN_HEIGHT = 0.05
 
 
 class EpisodeTracker:
@@ -45,10 +51,11 @@ class EpisodeTracker:
             self.term_sums[t] += np.where(ok, rew.weighted[t], 0.0)
         for g, v in rew.gates.items():
             self.gate_ever[g] |= v & ok
-        height = st.mug_pos[:, 2]
+        height = rewards.cup_height(st)
         on_floor = height < LIFTED_HEIGHT
+        upright = st.mug_axis[:, 2] > np.cos(np.radians(UPRIGHT_TILT_DEG))
         self.align |= rew.gates["lambda"] & on_floor & ok
-        self.grasp |= (st.finger_touch.sum(axis=1) >= 4) & ~on_floor & ok
+        self.grasp |= (st.finger_touch.sum(axis=1) >= 4) & ~on_floor & upright & ok
         lifted = ~on_floor & ok  # transport: while the mug is off the floor
         self.acc_sq += np.where(lifted, (st.mug_acc ** 2).sum(axis=1), 0.0)
         self.acc_n += lifted

@@ -29,7 +29,7 @@ class RewardState:
     mug_vel: np.ndarray  # (B, 3)
     mug_omega: np.ndarray  # (B, 3)
     mug_acc: np.ndarray  # (B, 3) finite difference over the control step
-    target: np.ndarray  # (B, 3) bowl rim centre
+    target: np.ndarray  # (B, 3) the pour target: above the bowl's rim centre by Gates.pour_above_rim
     finger_touch: np.ndarray  # (B, 4) bool: some link of finger f touches the mug
     link_contacts: np.ndarray  # (B,) number of finger links touching the mug
     in_bowl_fraction: np.ndarray  # (B,)
@@ -65,8 +65,17 @@ def tilt_rad(s: RewardState) -> np.ndarray:
 
 
 def cup_height(s: RewardState) -> np.ndarray:
-    """Height of the mug's bottom centre above the floor [m]."""
-    return s.mug_pos[:, 2]
+    """How far the mug has been raised [m]: the height of its lowest point above the floor (the lower of
+    its two rims' lowest points), 0 for a mug resting on the floor upright, lying or upside down."""
+    return lowest_point_height(s.mug_pos, s.mug_axis, s.mug_radius, s.mug_height)
+
+
+def lowest_point_height(mug_pos: np.ndarray, mug_axis: np.ndarray, radius: float, height: float) -> np.ndarray:
+    """z of a cylinder's lowest point [m], (B,): bottom centre `mug_pos` (B, 3), unit axis (B, 3). A rim's
+    lowest point lies radius x |horizontal part of the rim plane's steepest direction| below its centre."""
+    az = np.clip(mug_axis[:, 2], -1.0, 1.0)
+    drop = radius * np.sqrt(1.0 - az * az)
+    return mug_pos[:, 2] + np.minimum(0.0, height * az) - drop
 
 
 def fingertip_wall_gap(s: RewardState) -> np.ndarray:

@@ -139,12 +139,15 @@ def test_single_env_passes_the_checkers():
         e.step(np.zeros(5))
 
 
-def test_blown_up_env_is_ended_and_reset(env):
-    env.reset(seed=6)
+def test_blown_up_env_is_cut_off_and_reset(env):
+    """A blown-up env is truncated, not terminated (a terminal reward of 0 would be a way out of the
+    approach penalties): its final observation is its last finite one, for the value to bootstrap from."""
+    obs0, _ = env.reset(seed=6)
     env.world.set_mug_pose([1], [50.0, 0.0, 0.0])  # outside the world: the solver flags the env
     obs, rew, term, trunc, info = env.step(np.zeros((2, 23)))
-    assert info["blown_up"][1] and term[1] and rew[1] == 0.0
+    assert info["blown_up"][1] and trunc[1] and not term[1] and rew[1] == 0.0
     assert info["final_info"]["blown"][1]
+    np.testing.assert_array_equal(info["final_obs"][1], obs0[1])
     assert not info["blown_up"][0] and not term[0]
     assert np.isfinite(obs).all() and env.steps[1] == 0  # restarted
     assert not env.world.blown_up_envs()[1]

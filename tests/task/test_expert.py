@@ -1,6 +1,6 @@
 """The scripted expert proves the task is physically possible in our solver: with 32 proxy spheres at
 70 % fill it grasps the mug by friction, lifts it above 0.5 m, carries it and pours it into the bowl;
-every gate fires in order and every stage's reward terms contribute."""
+every gate fires in order and every stage's reward terms contribute, the pour's tilt among them."""
 
 from __future__ import annotations
 
@@ -54,6 +54,8 @@ def test_every_stage_contributes(episode):
     for stage, terms in STAGE_TERMS.items():
         assert any(abs(sums[t]) > 0 for t in terms), stage
     assert sums["r_lift"] > 0 and sums["r_grasp"] > 0 and sums["r_align"] > 0
+    # stage 4 is reachable: rho fires at the pour pose, before the tilt, so the tilt's reward is earned
+    assert sums["r_tilt"] > 0.05 * sums["r_align"]
     assert fi["episode_return"] == pytest.approx(sum(sums.values()), rel=1e-9)
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from dexpour_ti.task import rewards
+from dexpour_ti.task import metrics, rewards
 from dexpour_ti.task.config import ABLATIONS, DEFAULT_WEIGHTS, MOTION_TERMS, STAGE_TERMS, TERM_NAMES, TaskConfig, ablation
 
 CFG = TaskConfig()
@@ -67,6 +67,44 @@ def test_transport_and_pour_terms():
     assert rewards.p_cup_lin_vel(s, CFG)[0] == pytest.approx(-0.05)
     assert rewards.p_cup_ang_vel(s, CFG)[0] == pytest.approx(-9.0)
     assert rewards.r_goal(s, CFG)[0] == 0.25
+
+
+def test_lift_height_is_how_far_the_mug_was_raised():
+    """The lift height is the mug's lowest point above the floor: a mug resting on the floor upside down
+    (its bottom 0.18 m up) or lying on its side has been raised by nothing, so neither passes the lift
+    gate nor earns r_lift, held or not; a tilted mug in the air is as high as its lowest rim point."""
+    hold = dict(finger_touch=np.array([[True] * 4]))
+    upside_down = state(mug_pos=np.array([[0.55, 0.0, H]]), mug_axis=np.array([[0.0, 0.0, -1.0]]),
+                        palm=np.array([[0.50, 0.0, 0.09]]), **hold)
+    lying = state(mug_pos=np.array([[0.55, 0.0, R]]), mug_axis=np.array([[1.0, 0.0, 0.0]]),
+                  palm=np.array([[0.64, -0.05, R]]), **hold)
+    for s in (upside_down, lying):
+        assert rewards.cup_height(s)[0] == pytest.approx(0.0, abs=1e-12)
+        g = rewards.gates(s, CFG)
+        assert g["mu"][0] and not g["v"][0]  # held, not lifted
+        assert rewards.r_lift(s, CFG)[0] == pytest.approx(0.0, abs=1e-12)
+    a = math.radians(30.0)
+    tilted = state(mug_pos=np.array([[0.55, 0.0, 0.3]]), mug_axis=np.array([[math.sin(a), 0.0, math.cos(a)]]))
+    assert rewards.cup_height(tilted)[0] == pytest.approx(0.3 - R * math.sin(a))
+    tipped = state(mug_pos=np.array([[0.55, 0.0, 0.3]]), mug_axis=np.array([[math.sin(3 * a), 0.0, math.cos(3 * a)]]))
+    assert rewards.cup_height(tipped)[0] == pytest.approx(0.3 + H * math.cos(3 * a) - R * math.sin(3 * a))
+
+
+def test_grasp_success_needs_the_mug_upright_off_the_floor():
+    """Grasp success (Section V-B): four fingers on a mug that is off the floor and upright. A mug lying
+    on the floor under four fingers is not grasped (its bottom centre is a radius above the floor), nor is
+    one held on its side in the air; the same hand on an upright mug 5 cm up is."""
+    side = np.array([[1.0, 0.0, 0.0]])
+    four = np.array([[True] * 4])
+    cases = {"lying on the floor": state(mug_pos=np.array([[0.55, 0.0, R]]), mug_axis=side, finger_touch=four),
+             "on its side in the air": state(mug_pos=np.array([[0.55, 0.0, 0.2]]), mug_axis=side, finger_touch=four),
+             "upright, 5 cm up": state(mug_pos=np.array([[0.55, 0.0, 0.05]]), finger_touch=four)}
+    got = {}
+    for name, s in cases.items():
+        tracker = metrics.EpisodeTracker(1, list(TERM_NAMES))
+        tracker.update(rewards.compute(s, CFG), s, np.zeros(1), np.zeros(1), np.zeros(1, bool))
+        got[name] = bool(tracker.episode_info(np.array([0]))["grasp_success"][0])
+    assert got == {"lying on the floor": False, "on its side in the air": False, "upright, 5 cm up": True}
 
 
 def test_gates_fire_in_order():
