@@ -29,6 +29,7 @@ if str(ROOT) not in sys.path:  # `python train/ppo.py` from anywhere
 import numpy as np  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
+from train.curriculum import ADVANCE_RULES, AdvanceRule, CurriculumSchedule  # noqa: E402
 from train.presets import PRESETS, PPOSettings, TrainPreset, preset as get_preset  # noqa: E402
 
 EPISODE_KEYS = ("episode_return", "episode_length", "transfer_efficiency", "spilled_fraction", "align_success",
@@ -134,6 +135,17 @@ def stage_for(iteration: int, curriculum) -> int:
         if iteration < s.until_iteration:
             return i
     return len(curriculum) - 1
+
+
+def log_stage_switch(run: Path, iteration: int, timesteps: int, old: int, new: int, reason: str) -> None:
+    """Append a curriculum switch (stages 1-based) to RUN/curriculum.csv."""
+    path = run / "curriculum.csv"
+    first = not path.is_file()
+    with open(path, "a", newline="") as f:
+        w = csv.writer(f)
+        if first:
+            w.writerow(["iteration", "timesteps", "from_stage", "to_stage", "reason"])
+        w.writerow([iteration, timesteps, old + 1, new + 1, reason])
 
 
 def policy_task(task: dict) -> dict:
@@ -255,6 +267,17 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--obs", default=None, choices=sorted(OBSERVATIONS),
                    help="paper: the paper's 104 values; bc: without the previous action, with the joint "
                         "targets and the elapsed time (default: bc with --demos, else paper)")
+    p.add_argument("--curriculum-by", default="iterations", choices=ADVANCE_RULES,
+                   help="when a curriculum stage ends: at its iteration (the paper's schedule, scaled by the "
+                        "preset), at the samples that iteration means at the preset's env count, or when its "
+                        "gate (mu, then v) fires in --curriculum-rate of the last --curriculum-window episodes")
+    p.add_argument("--curriculum-rate", type=float, default=0.3)
+    p.add_argument("--curriculum-window", type=int, default=64, help="episodes")
+    p.add_argument("--curriculum-ceiling", action="store_true",
+                   help="competence: end a stage at its iteration end even if the gate rate was not reached")
+    p.add_argument("--random-start", default=None, action=argparse.BooleanOptionalAction,
+                   help="start each env's first episode at a random elapsed time, so that episodes do not "
+                        "all end together (default: on for pure PPO, off with --demos: the clone reads the time)")
     p.add_argument("--max-minutes", type=float, default=None, help="stop (and save) after this much wall time")
     p.add_argument("--checkpoint-every", type=int, default=None)
     p.add_argument("--video-every", type=int, default=0,
@@ -268,6 +291,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     a = p.parse_args(argv)
     if a.obs is None:
         a.obs = "bc" if a.demos > 0 else "paper"
+    if a.random_start is None:
+        a.random_start = a.demos == 0
     return a
 
 
@@ -306,7 +331,8 @@ def train(args: argparse.Namespace) -> int:
         if not getattr(args, "overwrite", False):
             raise CheckpointError(f"{run} already holds a run: continue it with --resume {run}, or pass --overwrite "
                                   f"to start afresh there, or choose another --run-dir")
-        for old in ("checkpoints", "tb", "progress.csv", "policy.pt", "policy_best.pt", "policy_bc.pt", "bc.json"):
+        for old in ("checkpoints", "tb", "progress.csv", "policy.pt", "policy_best.pt", "policy_bc.pt", "bc.json",
+                    "curriculum.csv"):
             if (run / old).is_dir():
                 shutil.rmtree(run / old)
             else:
@@ -359,9 +385,21 @@ def train(args: argparse.Namespace) -> int:
         say(f"[bc] warm start done in {summary['wall_s']:.0f} s; the clone is in {run / 'policy_bc.pt'}; PPO starts "
             f"at learning rate {sched.lr:g}, exploration std {np.exp(s.log_std_after):.2f}")
     collector = EpisodeCollector()
-    stage = stage_for(iteration, cfg.curriculum)
+    curriculum = None
+    stage = 0
     if cfg.curriculum is not None:
+        stage = int(state.get("stage", stage_for(iteration, cfg.curriculum))) if args.resume else 0
+        rule = AdvanceRule(rule=getattr(args, "curriculum_by", "iterations"),
+                           rate=getattr(args, "curriculum_rate", 0.3), window=getattr(args, "curriculum_window", 64),
+                           ceiling=getattr(args, "curriculum_ceiling", False),
+                           samples_per_iteration=get_preset(args.preset).num_envs * p.ppo.n_steps)
+        curriculum = CurriculumSchedule(tuple(s.until_iteration for s in cfg.curriculum), rule, stage=stage)
         env.set_stage(stage)
+    if getattr(args, "random_start", False) and not args.resume:  # decorrelated first episodes
+        rng = np.random.default_rng(args.seed)
+        vec.set_options({"elapsed_steps": rng.integers(0, env.max_steps, env.num_envs)})
+        model._last_obs = None  # (the first learn() resets with them)
+    fresh: list[dict] = []  # the episodes of the last iteration, for the competence rule
     bar = tqdm(total=p.iterations, initial=iteration, desc=f"PPO {p.name}", unit="it", file=sys.stderr,
                disable=args.no_progress, dynamic_ncols=True)
 
@@ -389,10 +427,12 @@ def train(args: argparse.Namespace) -> int:
         if budget is not None and time.time() - t_start >= budget:
             say(f"[ppo] wall-time budget of {args.max_minutes} min reached at iteration {iteration}")
             break
-        new_stage = stage_for(iteration, cfg.curriculum)
-        if cfg.curriculum is not None and new_stage != stage:
+        change = curriculum.update(iteration, int(model.num_timesteps), fresh) if curriculum is not None else None
+        if change is not None:
+            new_stage, reason = change
             st = cfg.curriculum[new_stage]
-            say(f"[ppo] iteration {iteration}: curriculum stage {stage + 1} -> {new_stage + 1} ({st.num_spheres} "
+            log_stage_switch(run, iteration, int(model.num_timesteps), stage, new_stage, reason)
+            say(f"[ppo] iteration {iteration}: curriculum stage {stage + 1} -> {new_stage + 1}: {reason} ({st.num_spheres} "
                 f"spheres, p_cup_lin_acc {st.p_cup_lin_acc}, p_cup_lin_vel {st.p_cup_lin_vel}, "
                 f"p_cup_ang_vel {st.p_cup_ang_vel})")
             stage = new_stage
@@ -411,6 +451,7 @@ def train(args: argparse.Namespace) -> int:
         if kl is not None:
             sched.update(float(kl))
         eps = collector.take()
+        fresh = eps
         window.extend(eps)
         row["episodes"] = len(eps)
         row.update(episode_means(eps, [c for c in columns if c in EPISODE_KEYS or c.startswith("sum_")]))

@@ -134,9 +134,20 @@ class DexPourVecEnv(VectorEnv):
 
     # ------------------------------------------------------------------ resets
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
-        """Reset all envs (or `options["env_ids"]`); seed: one int (env i gets seed + i) or one per env."""
+        """Reset all envs (or `options["env_ids"]`); seed: one int (env i gets seed + i) or one per env.
+
+        `options["elapsed_steps"]` (num_envs ints in [0, max_steps)): each reset env's new episode starts
+        with that many control steps already counted, so it reaches its time limit that much earlier
+        (rsl_rl's `init_at_random_ep_len`: a trainer's first episodes end at different times instead of
+        all together). The state is the same fresh reset; only the step count (and the time observation)
+        differ."""
         env_ids = np.arange(self.num_envs) if not options or "env_ids" not in options else np.asarray(
             options["env_ids"], np.int64)
+        elapsed = None if not options or options.get("elapsed_steps") is None else np.asarray(options["elapsed_steps"])
+        if elapsed is not None and (elapsed.shape != (self.num_envs,) or elapsed.dtype.kind not in "iu"
+                                    or (elapsed < 0).any() or (elapsed >= self.max_steps).any()):
+            raise ValueError(f"options['elapsed_steps'] must be {self.num_envs} integers in [0, {self.max_steps}), "
+                             f"got {elapsed!r}")
         if seed is not None:
             seeds = [seed + i for i in range(self.num_envs)] if np.isscalar(seed) else list(seed)
             if len(seeds) != self.num_envs:
@@ -144,6 +155,8 @@ class DexPourVecEnv(VectorEnv):
             for i in env_ids:
                 self._rngs[i] = np.random.default_rng(seeds[i])
         self.reset_envs(env_ids)
+        if elapsed is not None:
+            self.steps[env_ids] = elapsed[env_ids]
         self._reward_state()
         obs = self._observe()
         self._obs_last = obs.copy()

@@ -26,8 +26,12 @@ class SB3VecEnv(VecEnv):
         self._seed: int | None = None
 
     def reset(self) -> np.ndarray:
-        obs, _ = self.env.reset(seed=self._seed)
+        """Reset every env; options given with `set_options` go to the batched env as one dict (the first
+        env's: they are batched already, e.g. `elapsed_steps`), once."""
+        options = self._options[0] or None
+        obs, _ = self.env.reset(seed=self._seed, options=options)
         self._seed = None
+        self._reset_options()
         return obs
 
     def seed(self, seed: int | None = None):

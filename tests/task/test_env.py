@@ -96,6 +96,32 @@ def test_time_limit_autoreset_and_final_info(env):
     assert set(info["reward_terms"]) == set(info["reward_raw"]) and "r_grasp" in info["reward_terms"]
 
 
+def test_random_elapsed_steps_spread_the_first_time_limits(env):
+    """`options["elapsed_steps"]` (rsl_rl's init_at_random_ep_len): env i's first episode is cut off
+    `elapsed_i` steps early, from the same state as a plain reset; the SB3 adapter passes the options
+    given with `set_options` once. Out-of-range counts are refused."""
+    from dexpour_ti.task.sb3 import SB3VecEnv
+
+    plain, _ = env.reset(seed=3)
+    obs, _ = env.reset(seed=3, options={"elapsed_steps": np.array([0, 7])})
+    np.testing.assert_array_equal(obs, plain)  # (the paper's observation has no time in it)
+    ends = {}
+    for k in range(STEPS):
+        _, _, _, trunc, _ = env.step(np.zeros((2, 23)))
+        for i in np.flatnonzero(trunc):
+            ends.setdefault(int(i), k + 1)
+    assert ends == {0: STEPS, 1: STEPS - 7}
+    venv = SB3VecEnv(env)
+    venv.set_options({"elapsed_steps": np.array([5, 2])})
+    venv.reset()
+    assert env.steps.tolist() == [5, 2]
+    venv.reset()
+    assert env.steps.tolist() == [0, 0]  # once
+    for bad in (np.array([0, STEPS]), np.array([-1, 0]), np.array([0.5, 1.0]), np.array([1, 2, 3])):
+        with pytest.raises(ValueError, match="elapsed_steps"):
+            env.reset(options={"elapsed_steps": bad})
+
+
 def test_curriculum_stage(env):
     env.set_stage(2)
     assert env.stage == 2 and env.num_spheres == 32 and env.weights["p_cup_lin_vel"] > 0

@@ -39,6 +39,9 @@ def test_run_folder(run1):
     assert len(r) == 1 and r[0]["iteration"] == "1" and int(r[0]["timesteps"]) == 2 * 16
     assert set(ppo.csv_columns()) == set(r[0])
     assert float(r[0]["kl"]) >= 0 and float(r[0]["lr"]) == pytest.approx(5e-4)
+    for flag in ("blown", "fallen", "left"):  # the episode-end rates of the iteration
+        assert 0.0 <= float(r[0][flag]) <= 1.0
+    assert cfg["args"]["random_start"] is True  # pure PPO: decorrelated first episodes
     assert any((run1 / "tb").iterdir())
     assert list((run1 / "videos" / "iter_000001").glob("*.mp4"))  # --video-every
     d = torch.load(run1 / "policy.pt", weights_only=True)  # loads without unpickling
@@ -75,6 +78,9 @@ def test_resume_continues_iterations_optimiser_and_normalisation(run1, tmp_path)
     r = rows(run)
     assert [x["iteration"] for x in r] == ["1", "2"] and int(r[1]["timesteps"]) == 64
     assert r[1]["stage"] == "2"  # smoke curriculum: stage 2 from iteration 1
+    with open(run / "curriculum.csv") as f:  # every switch, with its reason
+        assert list(csv.DictReader(f)) == [{"iteration": "1", "timesteps": "32", "from_stage": "1", "to_stage": "2",
+                                            "reason": "iteration 1 reached the stage's end 1"}]
     m2, v2, s2, st2 = ppo.load_checkpoint(ppo.latest_checkpoint(run), env, preset("smoke"))
     adam2 = next(iter(m2.policy.optimizer.state.values()))["step"].item()
     assert st2["iteration"] == 2 and adam2 == 2 * adam1  # the optimiser went on, it did not restart
