@@ -128,7 +128,9 @@ def main() -> None:
             depth_floor, depth_mug = np.maximum(depth_floor, floor.max(axis=1)), np.maximum(depth_mug, mug.max(axis=1))
     ti.sync()
     wall = time.perf_counter() - t0
-    counts = world.liquid_counts()
+    from dexpour_ti.physics.accounting import LiquidAccounting
+
+    counts = LiquidAccounting(world).counts()
     total = counts["total"].astype(float)
     out = {
         "mode": args.mode,

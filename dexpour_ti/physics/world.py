@@ -102,10 +102,8 @@ class World:
             self.box_height = cfg.box.height
         else:
             self.box_lo, self.box_hi, self.box_height = (0.0, 0.0), (0.0, 0.0), 0.0
-        # health and accounting
+        # health
         self.blown_up = ti.field(ti.i32, shape=B)
-        self.count_in_mug = ti.field(ti.i32, shape=B)
-        self.count_in_bowl = ti.field(ti.i32, shape=B)
         # the liquid
         if self.fluid_mode:
             self.pbf = PBFSolver(B, N, cfg.particle_spacing, cfg.fluid)
@@ -146,6 +144,11 @@ class World:
     def _to_mug(self, i_env, p, rot):
         """World point -> mug frame (origin at the outer bottom centre)."""
         return rot.transpose() @ (p - self.mug_com[i_env]) + ti.Vector([0.0, 0.0, self.mug_com_height])
+
+    @ti.func
+    def to_mug_frame(self, i_env, p):
+        """World point -> the mug's frame at its current pose."""
+        return self._to_mug(i_env, p, self._mug_rot(i_env))
 
     @ti.func
     def _mug_point_prev(self, i_env, p, rot):
@@ -499,14 +502,11 @@ class World:
 
     @ti.kernel
     def _kernel_end_step(self, inv_force_scale: float):
-        """Mean static force on the mug, per-env health check and liquid accounting."""
+        """Mean static force on the mug and the per-env health check."""
         lim = self.cfg.world_half_extent
         vmax = self.cfg.max_speed
-        r_in, r_out, height, bottom = self.mug_dims
         for i_env in range(self.num_envs):
             self.mug_static_force[i_env] = self.mug_static_imp[i_env] * inv_force_scale
-            self.count_in_mug[i_env] = 0
-            self.count_in_bowl[i_env] = 0
             c = self.mug_com[i_env]
             ok = True
             if ti.static(self.has_mug):
@@ -521,17 +521,6 @@ class World:
                 ok = ok and self.v[i_env, i_p].norm() < vmax  # false for NaN too
                 if not ok:
                     self.blown_up[i_env] = 1
-                in_mug = False
-                if ti.static(self.has_mug):
-                    q = self._to_mug(i_env, xi, self._mug_rot(i_env))
-                    if q[0] * q[0] + q[1] * q[1] < r_in * r_in and bottom <= q[2] <= height:
-                        ti.atomic_add(self.count_in_mug[i_env], 1)
-                        in_mug = True
-                if ti.static(self.has_bowl) and not in_mug:  # a particle is counted once
-                    b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
-                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
-                    if q[0] * q[0] + q[1] * q[1] < b_in**2 and b_t <= q[2] <= b_h:
-                        ti.atomic_add(self.count_in_bowl[i_env], 1)
 
     # ================================================================== stepping
     def begin_step(self) -> None:
@@ -563,7 +552,7 @@ class World:
             self.pbf.xsph(self.x, self.v, self.num_active, self.grid)
 
     def end_step(self) -> None:
-        """Stage: mean static force on the mug, health check, liquid accounting; the clock."""
+        """Stage: mean static force on the mug, health check; the clock."""
         self._kernel_end_step(1.0 / (self.h * self.h * self.cfg.substeps))
         self.time += self.cfg.ctrl_dt
 
@@ -746,12 +735,6 @@ class World:
     def mug_static_contact_force(self) -> np.ndarray:
         """Mean force of floor, stand and bowl on the mug over the last step [N], (num_envs, 3)."""
         return self.mug_static_force.to_numpy()
-
-    def liquid_counts(self) -> dict[str, np.ndarray]:
-        """Per env: particles inside the mug, inside the bowl, and elsewhere (spilled)."""
-        n = self.num_active.to_numpy()
-        in_mug, in_bowl = self.count_in_mug.to_numpy(), self.count_in_bowl.to_numpy()
-        return {"in_mug": in_mug, "in_bowl": in_bowl, "spilled": n - in_mug - in_bowl, "total": n}
 
     def blown_up_envs(self) -> np.ndarray:
         """Bool (num_envs,): envs whose state went non-finite, out of bounds or too fast (frozen)."""

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dexpour_ti.physics import scene
+from dexpour_ti.physics.accounting import LiquidAccounting
 from dexpour_ti.physics.config import BowlGeometry, FluidParams, Liquid, MugGeometry, WorldConfig
 from dexpour_ti.physics.world import World
 from dexpour_ti.robot import constants
@@ -66,6 +67,8 @@ class PourScene:
     points: np.ndarray
     """The liquid's particle centres in the mug frame (n, 3) [m]."""
     particle_mass: float | None
+    accounting: LiquidAccounting
+    """Where the liquid is (in the mug, in the bowl, spilled)."""
 
     @property
     def particles(self) -> int:
@@ -104,7 +107,7 @@ def build_scene(num_envs: int, liquid: Liquid | str, *, fill: float = 0.7, num_p
         world.set_bowl_position(None, bowl_xy)
     pos = np.broadcast_to(np.asarray(mug_position, float), (num_envs, 3))
     world.set_mug_pose(None, pos)
-    sc = PourScene(world, None, model, points, mass)
+    sc = PourScene(world, None, model, points, mass, LiquidAccounting(world))
     sc.place_liquid(None, pos)
     if robot:
         sc.robot = RobotInWorld(world, model)

@@ -151,7 +151,7 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
         log.mug_pos.append(pos.copy())
         log.mug_quat.append(quat.copy())
         log.palms.append([ik.frame_pose(q[e]) for e in range(n_env)])
-        log.in_mug.append(world.liquid_counts()["in_mug"].copy())
+        log.in_mug.append(sc.accounting.counts()["in_mug"].copy())
         log.deepest[:] = np.maximum(log.deepest, sphere_depths(robot)[1].max(axis=1))
         log.limit_clamps[:] += robot.limit_clamp_count()
         if callback is not None:

@@ -307,7 +307,7 @@ class DexPourVecEnv(VectorEnv):
         touch = self.robot.touch()
         lc = touch["link_contact"]
         finger_touch = np.stack([lc[:, self.finger_of_link == f].any(axis=1) for f in range(4)], axis=1)
-        counts = self.world.liquid_counts()
+        counts = self.scene.accounting.counts()
         x = self.world.particle_positions()
         n = self.world.num_active_particles()
         active = np.arange(x.shape[1])[None, :] < n[:, None]

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from dexpour_ti.physics import scene
+from dexpour_ti.physics.accounting import LiquidAccounting
 from dexpour_ti.physics.config import BowlGeometry, BoxContainer, Liquid, MugGeometry, WorldConfig
 from dexpour_ti.physics.world import World
 
@@ -43,6 +44,7 @@ def run():
     cfg = WorldConfig(num_envs=5, max_particles=NX * NX * NZ, liquid=Liquid.FLUID, particle_spacing=D, mug=MUG,
                       bowl=BowlGeometry(), box=BOX)
     world = World(cfg)
+    accounting = LiquidAccounting(world)
     column = scene.lattice_block((-0.6 - NX * D / 2, -NX * D / 2, 0.0), (-0.6 + NX * D / 2, NX * D / 2, NZ * D), D)
     cup = scene.fill_cup(MUG, FILL, D)
     pos = np.zeros((5, len(column), 3))
@@ -66,7 +68,7 @@ def run():
         world.step()
         v = world.particle_velocities()
         out["force"].append(world.mug_static_contact_force()[1].copy())
-        c = world.liquid_counts()
+        c = accounting.counts()
         out["counts"].append(np.stack([c["in_mug"], c["in_bowl"], c["spilled"], c["total"]], 1))
         out["ke"].append(0.5 * world.pbf.mass * (v[0] ** 2).sum())
         out["overflow"] = max(out["overflow"], int(world.neighbour_overflow().max()))

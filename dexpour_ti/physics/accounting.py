@@ -1,0 +1,61 @@
+"""Where the liquid is, per env: particles inside the mug's cavity, inside the bowl's, and elsewhere
+(spilled). A reading of the world's particles and bodies, taken when asked (after a step); the world
+itself keeps no tally, and the containers' cavities are this module's business, not the solver's."""
+
+import numpy as np
+import taichi as ti
+
+from dexpour_ti.physics.world import World
+
+
+@ti.data_oriented
+class LiquidAccounting:
+    """Counts of `world`'s active particles by container. A particle inside both (impossible for a mug
+    that stands clear of the bowl) counts for the mug."""
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        B = world.num_envs
+        self.in_mug = ti.field(ti.i32, shape=B)
+        self.in_bowl = ti.field(ti.i32, shape=B)
+        cfg = world.cfg
+        self.has_mug, self.has_bowl = cfg.mug is not None, cfg.bowl is not None
+        if self.has_mug:
+            self.mug_cavity = (cfg.mug.inner_radius, cfg.mug.bottom_thickness, cfg.mug.height)
+        else:
+            self.mug_cavity = (0.0, 0.0, 0.0)
+        if self.has_bowl:
+            b = cfg.bowl
+            self.bowl_cavity = (b.inner_radius, b.bottom_z, b.wall_thickness, b.height)
+        else:
+            self.bowl_cavity = (0.0, 0.0, 0.0, 0.0)
+
+    @ti.kernel
+    def _kernel_count(self):
+        """A particle is in the mug inside its inner radius between its inner bottom and its rim (mug
+        frame); in the bowl likewise, in the bowl's frame above its stand's foot."""
+        r_in, bottom, height = self.mug_cavity
+        b_in, b_z, b_t, b_h = self.bowl_cavity
+        for i_env in range(self.world.num_envs):
+            self.in_mug[i_env] = 0
+            self.in_bowl[i_env] = 0
+        for i_env, i_p in ti.ndrange(self.world.num_envs, self.world.capacity):
+            if i_p < self.world.num_active[i_env]:
+                xi = self.world.x[i_env, i_p]
+                in_mug = False
+                if ti.static(self.has_mug):
+                    q = self.world.to_mug_frame(i_env, xi)
+                    if q[0] * q[0] + q[1] * q[1] < r_in * r_in and bottom <= q[2] <= height:
+                        ti.atomic_add(self.in_mug[i_env], 1)
+                        in_mug = True
+                if ti.static(self.has_bowl) and not in_mug:  # a particle is counted once
+                    q = xi - self.world.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+                    if q[0] * q[0] + q[1] * q[1] < b_in**2 and b_t <= q[2] <= b_h:
+                        ti.atomic_add(self.in_bowl[i_env], 1)
+
+    def counts(self) -> dict[str, np.ndarray]:
+        """Per env (num_envs,) ints: particles inside the mug, inside the bowl, elsewhere (spilled), all."""
+        self._kernel_count()
+        n = self.world.num_active.to_numpy()
+        in_mug, in_bowl = self.in_mug.to_numpy(), self.in_bowl.to_numpy()
+        return {"in_mug": in_mug, "in_bowl": in_bowl, "spilled": n - in_mug - in_bowl, "total": n}
