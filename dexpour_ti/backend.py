@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 
 #: Backend names accepted on every command line of this project.
@@ -44,6 +45,19 @@ def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet:
         raise RuntimeError(f"backend {name!r} requested but Taichi started on {actual}; is a CUDA GPU available?")
     _current = name
     return name
+
+
+def ensure_backend() -> str:
+    """The running backend; if none was chosen yet, the one `DEXPOUR_BACKEND` names (default taichi-cpu),
+    for users who build an env first (`gym.make("DexPour-v0")`). A Taichi initialised directly with
+    `ti.init` is left as it is."""
+    if _current is not None:
+        return _current
+    import taichi as ti
+
+    if ti.lang.impl.get_runtime().prog is not None:
+        return "taichi (initialised outside dexpour_ti)"
+    return init_backend(os.environ.get("DEXPOUR_BACKEND", "taichi-cpu"))
 
 
 def current_backend() -> str | None:

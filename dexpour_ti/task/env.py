@@ -17,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from dexpour_ti.backend import ensure_backend
 from dexpour_ti.physics import scene
 from dexpour_ti.physics.config import Liquid, MugGeometry
 from dexpour_ti.robot import constants, ik
@@ -57,12 +58,14 @@ an overlap deeper than one iteration may resolve; Coupler.friction_cap_count: a 
 
 
 class DexPourVecEnv(VectorEnv):
-    """The pouring task over `cfg.num_envs` envs on the current Taichi backend (`init_backend` first)."""
+    """The pouring task over `cfg.num_envs` envs on the current Taichi backend (if none was initialised,
+    the one `DEXPOUR_BACKEND` names, default taichi-cpu)."""
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
     def __init__(self, cfg: TaskConfig | None = None, *, autoreset: bool = True) -> None:
         cfg = TaskConfig() if cfg is None else cfg
+        ensure_backend()
         self.cfg = cfg
         self.autoreset = autoreset
         self.num_envs = B = cfg.num_envs
@@ -134,15 +137,22 @@ class DexPourVecEnv(VectorEnv):
 
     # ------------------------------------------------------------------ resets
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
-        """Reset all envs (or `options["env_ids"]`); seed: one int (env i gets seed + i) or one per env.
+        """Reset all envs, or those `options["env_ids"]` lists or `options["reset_mask"]` (num_envs bools,
+        Gymnasium's subset reset) marks; seed: one int (env i gets seed + i) or one per env.
 
         `options["elapsed_steps"]` (num_envs ints in [0, max_steps)): each reset env's new episode starts
         with that many control steps already counted, so it reaches its time limit that much earlier
         (rsl_rl's `init_at_random_ep_len`: a trainer's first episodes end at different times instead of
         all together). The state is the same fresh reset; only the step count (and the time observation)
         differ."""
-        env_ids = np.arange(self.num_envs) if not options or "env_ids" not in options else np.asarray(
-            options["env_ids"], np.int64)
+        env_ids = np.arange(self.num_envs)
+        if options and options.get("env_ids") is not None:
+            env_ids = np.asarray(options["env_ids"], np.int64)
+        elif options and options.get("reset_mask") is not None:
+            mask = np.asarray(options["reset_mask"])
+            if mask.shape != (self.num_envs,) or mask.dtype != bool:
+                raise ValueError(f"options['reset_mask'] must be {self.num_envs} bools, got {mask!r}")
+            env_ids = np.flatnonzero(mask)
         elapsed = None if not options or options.get("elapsed_steps") is None else np.asarray(options["elapsed_steps"])
         if elapsed is not None and (elapsed.shape != (self.num_envs,) or elapsed.dtype.kind not in "iu"
                                     or (elapsed < 0).any() or (elapsed >= self.max_steps).any()):

@@ -1,4 +1,9 @@
-"""One DexPour env as a plain `gymnasium.Env` (registered as "DexPour-v0"), for tools that want one."""
+"""DexPour for Gymnasium's registry: "DexPour-v0" is one env as a plain `gymnasium.Env` (`gym.make`), and
+its vector entry point builds one batched `DexPourVecEnv` (`gym.make_vec("DexPour-v0", num_envs=N)`:
+N envs in one solver, not N separate worlds).
+
+    env = gym.make_vec("DexPour-v0", num_envs=64, liquid=Liquid.FLUID, fill=0.5)
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,11 @@ from dataclasses import replace
 import gymnasium as gym
 import numpy as np
 
+from dexpour_ti.physics.config import WorldConfig
 from dexpour_ti.task.config import TaskConfig
+
+CONTROL_DT = WorldConfig().ctrl_dt
+"""[s] One control step (the world's default, 1/60 s)."""
 
 
 class DexPourEnv(gym.Env):
@@ -47,7 +56,22 @@ class DexPourEnv(gym.Env):
         return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), out
 
 
+def make_vec_env(num_envs: int = 1, max_episode_steps: int | None = None, cfg: TaskConfig | None = None,
+                 **overrides):
+    """`gym.make_vec`'s entry point: a `DexPourVecEnv` of `num_envs` envs (autoreset in the same step);
+    `max_episode_steps` (control steps, 60 Hz) sets the episode length, the other keywords are
+    `TaskConfig` fields."""
+    from dexpour_ti.task.env import DexPourVecEnv
+
+    cfg = replace(cfg or TaskConfig(), num_envs=num_envs, **overrides)
+    if max_episode_steps is not None:
+        cfg = replace(cfg, episode_seconds=max_episode_steps * CONTROL_DT)
+    return DexPourVecEnv(cfg)
+
+
 def register() -> None:
     """Register "DexPour-v0" with gymnasium (idempotent)."""
     if "DexPour-v0" not in gym.registry:
-        gym.register("DexPour-v0", entry_point="dexpour_ti.task.single:DexPourEnv")
+        gym.register("DexPour-v0", entry_point="dexpour_ti.task.single:DexPourEnv",
+                     vector_entry_point="dexpour_ti.task.single:make_vec_env",
+                     max_episode_steps=round(TaskConfig().episode_seconds / CONTROL_DT))

@@ -48,18 +48,38 @@ def test_bad_actions_are_refused(env):
         env.step(a)
 
 
-def test_subset_reset_leaves_the_others_untouched(env):
+@pytest.mark.parametrize("subset", [{"env_ids": [0]}, {"reset_mask": np.array([True, False])}])
+def test_subset_reset_leaves_the_others_untouched(env, subset):
+    """By env ids or by Gymnasium's reset mask: env 0 restarts, env 1 is left bitwise as it was."""
     rng = np.random.default_rng(0)
     env.reset(seed=3)
     start0 = _snapshot(env, 0)
     for _ in range(5):
         env.step(rng.uniform(-1, 1, (2, 23)))
     before = _snapshot(env, 1)
-    env.reset(seed=3, options={"env_ids": [0]})
+    env.reset(seed=3, options=subset)
     for a, b in zip(before, _snapshot(env, 1)):
         np.testing.assert_array_equal(a, b)  # bitwise
     for a, b in zip(start0, _snapshot(env, 0)):
         np.testing.assert_allclose(a, b, atol=1e-6)  # env 0 is back at its seeded start
+    with pytest.raises(ValueError, match="reset_mask"):
+        env.reset(options={"reset_mask": np.array([1, 0])})
+
+
+def test_make_vec_builds_one_batched_env():
+    """`gym.make_vec("DexPour-v0", num_envs=N)` is one DexPourVecEnv of N envs (one solver), with the
+    spec's episode length or the one asked for, and TaskConfig fields passed through."""
+    import dexpour_ti.task  # noqa: F401  (registers DexPour-v0)
+
+    assert gym.spec("DexPour-v0").max_episode_steps == round(TaskConfig().episode_seconds * 60)
+    venv = gym.make_vec("DexPour-v0", num_envs=3, max_episode_steps=5, fill=0.5, seed=1)
+    assert isinstance(venv, DexPourVecEnv) and venv.num_envs == 3 and venv.world.num_envs == 3
+    assert venv.max_steps == 5 and venv.cfg.fill == 0.5
+    obs, _ = venv.reset(seed=0)
+    assert obs.shape == (3, 104)
+    for _ in range(5):
+        obs, rew, term, trunc, info = venv.step(np.zeros((3, 23)))
+    assert trunc.all() and np.isfinite(obs).all()
 
 
 def test_same_seed_same_episode(env):
