@@ -29,5 +29,5 @@ def test_an_env_built_first_initialises_the_backend_from_the_environment(name, e
 
     code = "from dexpour_ti import backend\ntry:\n    print(backend.ensure_backend())\nexcept ValueError as e:\n    print(e)"
     out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "DEXPOUR_BACKEND": name},
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=120, check=False)
     assert out.stdout.strip().splitlines()[-1].startswith(expect), out.stderr[-500:]  # (after the import banner)

@@ -20,7 +20,7 @@ CONTROL_DT = WorldConfig().ctrl_dt
 
 
 class DexPourEnv(gym.Env):
-    """A `DexPourVecEnv` of one env without autoreset; the Taichi backend must be initialised first."""
+    """A `DexPourVecEnv` of one env without autoreset (the backend: as `DexPourVecEnv` starts it)."""
 
     metadata = {"render_modes": []}
 
