@@ -160,14 +160,16 @@ def _fit(params, predict, x: np.ndarray, y: np.ndarray, epochs: int, batch: int,
     """Minimise the mean squared error of predict(x) against y with Adam; the last epoch's loss."""
     opt = torch.optim.Adam(params, lr=lr)
     g = torch.Generator().manual_seed(seed)
-    xt, yt = torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(y, dtype=torch.float32)
+    device = params[0].device  # the data goes where the network is (the permutation stays on the CPU)
+    xt = torch.as_tensor(x, dtype=torch.float32, device=device)
+    yt = torch.as_tensor(y, dtype=torch.float32, device=device)
     n = len(xt)
     loss_sum = 0.0
     for _ in range(epochs):
         perm = torch.randperm(n, generator=g)
         loss_sum, count = 0.0, 0
         for s in range(0, n, batch):
-            idx = perm[s : s + batch]
+            idx = perm[s : s + batch].to(device)
             loss = nn.functional.mse_loss(predict(xt[idx]), yt[idx])
             opt.zero_grad()
             loss.backward()
@@ -219,9 +221,9 @@ def warm_start(model, vecnorm, env, s: BCSettings, *, seed: int = 0, log=print) 
 
     def actor(o):
         with torch.no_grad():
-            x = torch.as_tensor(norm(o))
+            x = torch.as_tensor(norm(o), device=model.device)
             a = model.policy.action_net(model.policy.mlp_extractor.forward_actor(model.policy.extract_features(x)))
-        return np.clip(a.numpy(), -1.0, 1.0)
+        return np.clip(a.cpu().numpy(), -1.0, 1.0)
 
     parts = [data]
     loss = fit_actor(model.policy, norm(data.obs), data.act, s, seed)

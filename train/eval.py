@@ -24,13 +24,15 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # `python train/eval.py` from anywhere
     sys.path.insert(0, str(ROOT))
 
+from train.device import DEVICES, resolve_device  # noqa: E402
+
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc",
            "episode_length", "joint_limit_clamps", "depenetration_caps", "friction_cone_clamps")
 
 
 def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int, seed: int,
              num_spheres: int = 32, progress: bool = True, episode_seconds: float | None = None,
-             checkpoint: str | None = None) -> dict:
+             checkpoint: str | None = None, device: str = "cpu") -> dict:
     """Run `episodes` episodes (num_envs at a time, each env one episode per round) and gather metrics.
     `policy` is expert or random, or ignored when `checkpoint` (a policy file) is given."""
     from dexpour_ti.physics.config import Liquid
@@ -43,7 +45,7 @@ def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int
     if checkpoint is not None:
         from train.policy_io import load_policy
 
-        loaded = load_policy(checkpoint)
+        loaded = load_policy(checkpoint).to(device)
         task = loaded.task_overrides()
         trained_seconds = task.pop("episode_seconds", None)
         episode_seconds = episode_seconds or trained_seconds
@@ -115,16 +117,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--episode-seconds", type=float, default=None, help="episode time limit [s] (default: the task's)")
     p.add_argument("--backend", default="taichi-cpu")
+    p.add_argument("--device", default="auto", choices=DEVICES, help="where the policy's network runs")
     p.add_argument("--json", default=None, help="write the result here")
     p.add_argument("--video", default=None, help="also render the first evaluation episode (its seed) to this folder "
                                                  "(viz/render.py: PNG frames and an MP4)")
     args = p.parse_args(argv)
     from dexpour_ti.backend import init_backend
 
+    try:
+        device = resolve_device(args.device)
+    except ValueError as e:
+        p.error(str(e))
     init_backend(args.backend, quiet=True)
     fills = [float(f) for f in args.fills.split(",")] if args.fills else [args.fill]
     results = [evaluate(args.policy, args.liquid, f, args.episodes, args.num_envs, args.seed, args.num_spheres,
-                        checkpoint=args.checkpoint, episode_seconds=args.episode_seconds) for f in fills]
+                        checkpoint=args.checkpoint, episode_seconds=args.episode_seconds, device=device) for f in fills]
     result = results[0] if len(results) == 1 else {"table": results}
     text = json.dumps(result, indent=1)
     if args.json:

@@ -18,8 +18,10 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from train.device import DEVICES, resolve_device  # noqa: E402
 
-def export_checkpoint(ck: Path, out: Path) -> Path:
+
+def export_checkpoint(ck: Path, out: Path, device: str = "cpu") -> Path:
     """The policy of checkpoint folder `ck` (inside RUN/checkpoints/) as a policy file at `out`."""
     from stable_baselines3 import PPO
 
@@ -30,7 +32,7 @@ def export_checkpoint(ck: Path, out: Path) -> Path:
         if not f.is_file():
             raise CheckpointError(f"{f} is missing: {ck} is not a checkpoint of a run folder")
     try:
-        model = PPO.load(ck / "model.zip", device="cpu", custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
+        model = PPO.load(ck / "model.zip", device=device, custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0})
         with open(ck / "vecnormalize.pkl", "rb") as f:
             vec = pickle.load(f)
     except Exception as e:  # noqa: BLE001
@@ -45,8 +47,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("checkpoint", type=Path, help="RUN/checkpoints/iter_N")
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--device", default="auto", choices=DEVICES, help="where torch loads the checkpoint")
     a = p.parse_args(argv)
-    print(f"wrote {export_checkpoint(a.checkpoint, a.out)}")
+    try:
+        device = resolve_device(a.device)
+    except ValueError as e:
+        p.error(str(e))
+    print(f"wrote {export_checkpoint(a.checkpoint, a.out, device)}")
     return 0
 
 

@@ -72,8 +72,17 @@ class LoadedPolicy:
             raise ValueError(f"the policy takes observations of shape (N, {self.obs_dim}), got {obs.shape}")
         x = np.clip((obs - self.mean) / self.std, -self.clip_obs, self.clip_obs)
         with torch.no_grad():
-            a = self.net(torch.as_tensor(x, dtype=torch.float32)).numpy()
+            a = self.net(torch.as_tensor(x, dtype=torch.float32, device=self.device)).cpu().numpy()
         return np.clip(a, -1.0, 1.0).astype(np.float64)
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.net.parameters()).device
+
+    def to(self, device: str) -> LoadedPolicy:
+        """Run the network on `device` ("cpu", "cuda"); observations and actions stay numpy."""
+        self.net.to(device)
+        return self
 
     def task_overrides(self) -> dict[str, Any]:
         """TaskConfig keyword arguments that give an env this policy's spaces (and episode length)."""

@@ -30,6 +30,8 @@ import numpy as np  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
 from train.curriculum import ADVANCE_RULES, AdvanceRule, CurriculumSchedule  # noqa: E402
+from train.device import DEVICES, resolve_device  # noqa: E402
+from train.provenance import provenance  # noqa: E402
 from train.presets import PRESETS, PPOSettings, TrainPreset, preset as get_preset  # noqa: E402
 
 EPISODE_KEYS = ("episode_return", "episode_length", "transfer_efficiency", "spilled_fraction", "align_success",
@@ -78,8 +80,8 @@ def build_task_config(args, p: TrainPreset):
     return ablation(args.ablation, base)
 
 
-def make_model(env, p: TrainPreset, seed: int):
-    """SB3 PPO on the task's adapter with Table I's settings, and its VecNormalize."""
+def make_model(env, p: TrainPreset, seed: int, device: str = "cpu"):
+    """SB3 PPO on the task's adapter with Table I's settings (torch on `device`), and its VecNormalize."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
     from torch import nn
@@ -96,7 +98,7 @@ def make_model(env, p: TrainPreset, seed: int):
                 clip_range_vf=s.clip_range_vf, ent_coef=s.ent_coef, vf_coef=s.vf_coef, max_grad_norm=s.max_grad_norm,
                 policy_kwargs=dict(net_arch=dict(pi=list(s.net_arch), vf=list(s.net_arch)), activation_fn=nn.ELU,
                                    log_std_init=s.log_std_init),
-                seed=seed, device="cpu", verbose=0)
+                seed=seed, device=device, verbose=0)
     return model, vec, sched
 
 
@@ -214,7 +216,7 @@ def latest_checkpoint(run: Path) -> Path:
     return cks[-1]
 
 
-def load_checkpoint(ck: Path, env, p: TrainPreset):
+def load_checkpoint(ck: Path, env, p: TrainPreset, device: str = "cpu"):
     """The model, VecNormalize, schedule and state of checkpoint folder `ck`, checked against `env`."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
@@ -238,7 +240,7 @@ def load_checkpoint(ck: Path, env, p: TrainPreset):
                               f"({type(e).__name__}: {str(e)[:200]})") from None
     sched = AdaptiveLR(lr=lr, target=p.ppo.kl_target)
     try:
-        model = PPO.load(ck / "model.zip", env=vec, device="cpu", custom_objects={"learning_rate": sched,
+        model = PPO.load(ck / "model.zip", env=vec, device=device, custom_objects={"learning_rate": sched,
                                                                                  "lr_schedule": sched})
     except Exception as e:  # noqa: BLE001
         raise CheckpointError(f"checkpoint {ck}: model.zip is damaged or does not fit this env "
@@ -254,6 +256,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("--backend", default="taichi-cpu", help="taichi-cpu or taichi-cuda")
+    p.add_argument("--device", default="auto", choices=DEVICES,
+                   help="where torch runs (auto: CUDA when torch sees a device)")
     p.add_argument("--preset", default="cpu", help=f"one of {sorted(PRESETS)} (default cpu)")
     p.add_argument("--num-envs", type=int, default=None, help="override the preset's env count (paper: 2048)")
     p.add_argument("--iterations", type=int, default=None, help="override the preset's PPO iterations")
@@ -303,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         if not (run / "config.json").is_file():
             raise CheckpointError(f"{run} is not a run folder (no config.json)")
         saved = json.loads((run / "config.json").read_text())["args"]
-        for k in ("max_minutes", "no_progress", "no_plot", "iterations", "backend"):
+        for k in ("max_minutes", "no_progress", "no_plot", "iterations", "backend", "device"):
             if getattr(args, k) not in (None, False):
                 saved[k] = getattr(args, k)
         args = argparse.Namespace(**{**saved, "resume": str(run), "run_dir": str(run), "demos": 0})
@@ -325,6 +329,7 @@ def train(args: argparse.Namespace) -> int:
     if args.demos < 0:
         raise ValueError("--demos must be >= 0")
     cfg = build_task_config(args, p)
+    device = resolve_device(getattr(args, "device", "auto"))
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run = Path(args.run_dir or args.resume or ROOT / "runs" / "ppo" / f"{p.name}-{args.ablation}-{stamp}")
     if not args.resume and (run / "checkpoints").exists():
@@ -345,7 +350,7 @@ def train(args: argparse.Namespace) -> int:
     columns = csv_columns()
     if args.resume:
         ck = latest_checkpoint(run)
-        model, vec, sched, state = load_checkpoint(ck, env, p)
+        model, vec, sched, state = load_checkpoint(ck, env, p, device)
         iteration, wall0 = state["iteration"], float(state["wall_s"])
         rows = []
         if (run / "progress.csv").is_file():
@@ -353,12 +358,13 @@ def train(args: argparse.Namespace) -> int:
                 rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= iteration]
         say(f"[ppo] resuming {run} at iteration {iteration} ({model.num_timesteps} timesteps) from {ck.name}")
     else:
-        model, vec, sched = make_model(env, p, args.seed)
+        model, vec, sched = make_model(env, p, args.seed, device)
         iteration, wall0, rows = 0, 0.0, []
         config = {"preset": p.name, "args": vars(args), "train_preset": p.to_dict(), "task": task_config_dict(cfg),
                   "curriculum": [asdict(s) for s in cfg.curriculum] if cfg.curriculum else None,
                   "num_envs": env.num_envs, "obs_dim": env.single_observation_space.shape[0],
                   "action_dim": env.action_dim, "steps_per_iteration": steps_per_iter,
+                  "provenance": provenance(args.backend, device),
                   "started": time.strftime("%Y-%m-%d %H:%M:%S")}
         (run / "config.json").write_text(json.dumps(config, indent=1, default=str))
     with open(run / "progress.csv", "w", newline="") as f:

@@ -42,6 +42,10 @@ def test_run_folder(run1):
     for flag in ("blown", "fallen", "left"):  # the episode-end rates of the iteration
         assert 0.0 <= float(r[0][flag]) <= 1.0
     assert cfg["args"]["random_start"] is True  # pure PPO: decorrelated first episodes
+    prov = cfg["provenance"]  # what the run was made with
+    assert prov["backend"] == "taichi-cpu" and prov["torch_device"] in ("cpu", "cuda")
+    assert prov["versions"]["torch"] and prov["versions"]["stable-baselines3"] and prov["versions"]["taichi"]
+    assert prov["commit"] is None or len(prov["commit"].split("+")[0]) == 40
     assert any((run1 / "tb").iterdir())
     assert list((run1 / "videos" / "iter_000001").glob("*.mp4"))  # --video-every
     d = torch.load(run1 / "policy.pt", weights_only=True)  # loads without unpickling
@@ -142,6 +146,27 @@ def test_normalised_returns_by_hand():
     assert var == pytest.approx(run.var())
     r = rew / np.sqrt(run.var())
     assert ret == pytest.approx([r[0] + 0.5 * r[1], r[1], r[2] + 0.5 * r[3], r[3]])
+
+
+def test_device_choice():
+    """auto is CUDA exactly when torch sees it; CUDA that torch cannot use, or an unknown name, is refused
+    (a usage error, exit 2, on every script's command line)."""
+    from train import eval as eval_cli
+    from train import export
+    from train.device import resolve_device
+
+    assert resolve_device("auto") == ("cuda" if torch.cuda.is_available() else "cpu")
+    assert resolve_device("cpu") == "cpu"
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="sees no CUDA device"):
+            resolve_device("cuda")
+    with pytest.raises(ValueError, match="unknown device 'tpu'"):
+        resolve_device("tpu")
+    for parse in (lambda: ppo.parse_args(["--device", "tpu"]), lambda: eval_cli.main(["--device", "tpu"]),
+                  lambda: export.main(["x", "--out", "y", "--device", "tpu"])):
+        with pytest.raises(SystemExit) as e:
+            parse()
+        assert e.value.code == 2
 
 
 def test_stage_for():
