@@ -177,10 +177,17 @@ def render_video(run: Path, model, vec, cfg, iteration: int, args, say) -> None:
 
     path = export(run, model, vec, cfg, name=f"videos/policy_iter_{iteration:06d}.pt")
     out = run / "videos" / f"iter_{iteration:06d}"
-    render.main(["--checkpoint", str(path), "--liquid", args.liquid, "--fill", str(args.fill), "--out", str(out),
-                 "--no-png", "--every", "8", "--resolution", "480x272", "--backend", args.backend,
-                 "--seed", str(args.seed)])
-    path.unlink()
+    try:  # a side job: a machine without a Vulkan driver, say, fails here and the training goes on
+        render.main(["--checkpoint", str(path), "--liquid", args.liquid, "--fill", str(args.fill), "--out", str(out),
+                     "--no-png", "--every", "8", "--resolution", "480x272", "--backend", args.backend,
+                     "--seed", str(args.seed)])
+    except (Exception, SystemExit) as e:  # noqa: BLE001 - whatever the renderer raises, it is logged
+        say(f"[ppo] iteration {iteration}: no video ({type(e).__name__}: {str(e)[:300]}); training goes on")
+        with open(run / "videos" / "failures.log", "a") as f:
+            f.write(f"iteration {iteration}: {type(e).__name__}: {e}\n")
+        return
+    finally:
+        path.unlink(missing_ok=True)
     say(f"[ppo] iteration {iteration}: video in {out}")
 
 

@@ -261,3 +261,29 @@ def test_ppo_with_demos_end_to_end(tmp_path):
     r = rows(run)
     assert len(r) == 1 and float(r[0]["lr"]) == pytest.approx(bc.BCSettings(demos=1).ppo_lr)
     assert policy_io.load_policy(run / "policy_bc.pt").obs_dim == 81 + 23 + 1
+
+
+def test_a_failed_video_is_logged_and_training_goes_on(tmp_path, monkeypatch):
+    """`--video-every`'s render is a side job: when it fails (no Vulkan driver on a GPU server, say) the
+    failure is logged to the console and RUN/videos/failures.log, and render_video returns."""
+    import argparse
+
+    from viz import render
+
+    def export(run, model, vec, cfg, name):
+        path = run / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(b"policy")
+        return path
+
+    def broken(argv):
+        raise RuntimeError("no Vulkan device")
+
+    monkeypatch.setattr(ppo, "export", export)
+    monkeypatch.setattr(render, "main", broken)
+    said: list[str] = []
+    args = argparse.Namespace(liquid="proxy", fill=0.7, backend="taichi-cpu", seed=0)
+    ppo.render_video(tmp_path, None, None, None, 3, args, said.append)
+    assert "no video (RuntimeError: no Vulkan device); training goes on" in said[0]
+    assert "iteration 3: RuntimeError: no Vulkan device" in (tmp_path / "videos" / "failures.log").read_text()
+    assert not (tmp_path / "videos" / "policy_iter_000003.pt").exists()  # the temporary policy is gone
