@@ -7,8 +7,12 @@ from pathlib import Path
 
 
 def emit(out: dict, path: Path | None) -> None:
-    """Print `out` as one JSON line (machine-readable) and write it to `path` if given."""
-    text = json.dumps(out)
+    """Print `out` as one JSON line (machine-readable), with what it was measured on (`provenance`: commit,
+    backend, the device's name, library versions), and write it to `path` if given."""
+    from dexpour_ti.backend import current_backend
+    from dexpour_ti.provenance import provenance
+
+    text = json.dumps({**out, "provenance": provenance(current_backend())})
     print(text)
     if path:
         path.parent.mkdir(parents=True, exist_ok=True)

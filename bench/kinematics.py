@@ -9,7 +9,6 @@ C++ reference, one configuration at a time, for a ratio measured in the same run
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -20,16 +19,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _emit import emit  # noqa: E402
 
-from dexpour_ti import backend  # noqa: E402
+from dexpour_ti import backend, cli  # noqa: E402
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--backend", default="taichi-cpu", choices=backend.BACKENDS)
-    parser.add_argument("--num-envs", type=int, default=4096)
-    parser.add_argument("--iters", type=int, default=50)
-    parser.add_argument("--json", type=Path, default=None, help="also write the JSON object here")
-    args = parser.parse_args()
+def main(argv: list[str] | None = None) -> None:
+    parser = cli.parser(__doc__, json=True)
+    parser.add_argument("--num-envs", type=cli.positive_int, default=4096)
+    parser.add_argument("--iters", type=cli.positive_int, default=50)
+    args = cli.parse(parser, argv)
     backend.init_backend(args.backend)
     import pinocchio as pin
     import taichi as ti

@@ -1,9 +1,9 @@
 """Benchmark of the physics core: the prescribed-tilt pour of a filled mug into the bowl, batched.
 
-    python bench/physics.py --mode {proxy,fluid} --num-envs N --particles K --seconds S \
+    python bench/physics.py --liquid {proxy,fluid} --num-envs N --particles K --seconds S
         [--scene {pour,robot}] --backend taichi-cpu --json OUT
 
-Prints (and writes with --json) one JSON object: mode, num_envs, particles, dt, substeps, sim_seconds,
+Prints (and writes with --json) one JSON object: liquid, num_envs, particles, dt, substeps, sim_seconds,
 wall_seconds, env_steps_per_s, particle_substeps_per_s, peak_rss_mb, poured_fraction,
 spilled_fraction, compile_seconds (the first step, reported apart from the timed loop); with
 --scene robot (the robot + mug + contents + bowl under random joint targets) also dof, kernel
@@ -18,7 +18,6 @@ K is the number of proxy spheres (1-32) of the paper's APA, with the liquid's ma
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import math
 import resource
@@ -30,9 +29,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _emit import emit  # noqa: E402
+from _emit import emit
 
-from dexpour_ti import backend  # noqa: E402
+from dexpour_ti import backend, cli
 
 FILL = 0.7
 POUR_ORIGIN = np.array([0.36, 0.0, 0.52])  # mug frame origin during the pour [m]; bowl at (0.5, 0)
@@ -71,34 +70,32 @@ def build(mode: str, num_envs: int, particles: int):
     return sc.world, sc.particles
 
 
-def build_robot(mode: str, num_envs: int, particles: int):
+def build_robot(mode: str, num_envs: int, particles: int, seed: int = 0):
     """The full scene: robot + mug (filled) + bowl, the robot under random joint targets (new every 0.5 s)."""
     from dexpour_ti.robot.stress import random_target_scene
 
-    sc = random_target_scene(num_envs, mode, particles, seed=0)
+    sc = random_target_scene(num_envs, mode, particles, seed=seed)
     return sc.world, sc.particles, sc.advance, sc
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--mode", choices=("proxy", "fluid"), default="fluid")
-    parser.add_argument("--num-envs", type=int, default=8)
-    parser.add_argument("--particles", type=int, default=1500)
-    parser.add_argument("--seconds", type=float, default=3.0, help="simulated seconds")
-    parser.add_argument("--backend", default="taichi-cpu", choices=backend.BACKENDS)
+def main(argv: list[str] | None = None) -> None:
+    parser = cli.parser(__doc__, liquid="fluid", seed=0, json=True)
+    parser.add_argument("--num-envs", type=cli.positive_int, default=8)
+    parser.add_argument("--particles", type=cli.positive_int, default=1500,
+                        help="fluid: at least this many particles at 70 %% fill; proxy: the sphere count (1-32)")
+    parser.add_argument("--seconds", type=cli.positive_float, default=3.0, help="simulated seconds")
     parser.add_argument("--scene", choices=("pour", "robot"), default="pour",
-                        help="pour: the prescribed tilt; robot: the full scene under random joint targets")
+                        help="pour: the prescribed tilt; robot: the full scene under random joint targets (seed)")
     parser.add_argument("--profile", action="store_true", help="Taichi's kernel profiler (slows the run a little)")
-    parser.add_argument("--json", type=Path, default=None)
-    args = parser.parse_args()
+    args = cli.parse(parser, argv)
     backend.init_backend(args.backend, kernel_profiler=args.profile)
     import taichi as ti
 
     sc = None
     if args.scene == "robot":
-        world, n, advance, sc = build_robot(args.mode, args.num_envs, args.particles)
+        world, n, advance, sc = build_robot(args.liquid, args.num_envs, args.particles, args.seed)
     else:
-        world, n = build(args.mode, args.num_envs, args.particles)
+        world, n = build(args.liquid, args.num_envs, args.particles)
 
         def advance(k: int) -> None:
             world.set_mug_target(None, POUR_ORIGIN, tilt_quat((k + 1) * world.cfg.ctrl_dt))
@@ -133,7 +130,7 @@ def main() -> None:
     counts = LiquidAccounting(world).counts()
     total = counts["total"].astype(float)
     out = {
-        "mode": args.mode,
+        "liquid": args.liquid,
         "scene": args.scene,
         "backend": args.backend,
         "num_envs": args.num_envs,

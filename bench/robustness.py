@@ -17,7 +17,6 @@ the depths are what the contact impulses left.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -29,22 +28,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _emit import emit  # noqa: E402
 
-from dexpour_ti import backend  # noqa: E402
+from dexpour_ti import backend, cli  # noqa: E402
 
 LIMIT_M = 0.002
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--num-envs", type=int, default=64)
-    parser.add_argument("--steps", type=int, default=2000, help="control steps (1/60 s each)")
-    parser.add_argument("--seed", type=int, default=5)
-    parser.add_argument("--liquid", choices=("proxy", "fluid"), default="proxy")
-    parser.add_argument("--particles", type=int, default=32)
-    parser.add_argument("--check-every", type=int, default=1)
-    parser.add_argument("--backend", default="taichi-cpu", choices=backend.BACKENDS)
-    parser.add_argument("--json", type=Path, default=None)
-    args = parser.parse_args()
+def main(argv: list[str] | None = None) -> None:
+    parser = cli.parser(__doc__, liquid="proxy", seed=5, json=True)
+    parser.add_argument("--num-envs", type=cli.positive_int, default=64)
+    parser.add_argument("--steps", type=cli.positive_int, default=2000, help="control steps (1/60 s each)")
+    parser.add_argument("--particles", type=cli.positive_int, default=32)
+    parser.add_argument("--check-every", type=cli.positive_int, default=1)
+    args = cli.parse(parser, argv)
     backend.init_backend(args.backend)
     from dexpour_ti.robot.stress import random_target_scene, sphere_depths
 

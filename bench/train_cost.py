@@ -23,6 +23,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench._emit import emit  # noqa: E402
+from dexpour_ti import cli  # noqa: E402
+from train.device import DEVICES, resolve_device  # noqa: E402
 
 CONFIGS = {
     "proxy_32": {"liquid": "proxy", "particles": 32},
@@ -31,7 +33,7 @@ CONFIGS = {
 }
 
 
-def worker(name: str, num_envs: int, iterations: int, backend: str) -> dict:
+def worker(name: str, num_envs: int, iterations: int, backend: str, device: str = "cpu") -> dict:
     """Time PPO iterations of one configuration in this process."""
     from dexpour_ti.backend import init_backend
     from dexpour_ti.physics import scene
@@ -51,7 +53,7 @@ def worker(name: str, num_envs: int, iterations: int, backend: str) -> dict:
     cfg = ablation("full", base)  # no curriculum: 32 spheres throughout
     env = DexPourVecEnv(cfg)
     p = preset("cpu")
-    model, _, _ = make_model(env, p, seed=0)
+    model, _, _ = make_model(env, p, seed=0, device=device)
     steps = p.ppo.n_steps * num_envs
     t0 = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
@@ -64,7 +66,7 @@ def worker(name: str, num_envs: int, iterations: int, backend: str) -> dict:
     particles = int(env.world.num_active_particles().max())
     return {"config": name, "liquid": c["liquid"], "particles_per_env": particles,
             "particle_spacing_m": kw.get("particle_spacing"), "num_envs": num_envs,
-            "samples_per_iteration": steps, "warmup_s": warm, "iteration_s": times,
+            "torch_device": device, "samples_per_iteration": steps, "warmup_s": warm, "iteration_s": times,
             "mean_iteration_s": sum(times) / len(times), "samples_per_s": steps * len(times) / sum(times),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 
@@ -84,26 +86,31 @@ def markdown(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--num-envs", type=int, default=1024, help="the paper compares at 1024")
-    ap.add_argument("--iterations", type=int, default=2, help="timed iterations after the warm-up")
-    ap.add_argument("--configs", default=",".join(CONFIGS))
-    ap.add_argument("--backend", default="taichi-cpu")
-    ap.add_argument("--json", type=Path, default=None)
-    ap.add_argument("--md", type=Path, default=None)
+    ap = cli.parser(__doc__, json=True)
+    ap.add_argument("--num-envs", type=cli.positive_int, default=1024, help="the paper compares at 1024")
+    ap.add_argument("--iterations", type=cli.positive_int, default=2, help="timed iterations after the warm-up")
+    ap.add_argument("--configs", default=",".join(CONFIGS), help="comma-separated, of " + ", ".join(CONFIGS))
+    ap.add_argument("--device", default="auto", choices=DEVICES, help="where torch runs")
+    ap.add_argument("--md", type=Path, default=None, help="also write the markdown table here")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
-    a = ap.parse_args(argv)
+    a = cli.parse(ap, argv)
+    names = a.configs.split(",")
+    unknown = [n for n in names if n not in CONFIGS]
+    if unknown:
+        ap.error(f"unknown configuration(s) {unknown}; choose from {sorted(CONFIGS)}")
+    try:
+        device = resolve_device(a.device)
+    except ValueError as e:
+        ap.error(str(e))
     if a.worker:
-        print("RESULT " + json.dumps(worker(a.worker, a.num_envs, a.iterations, a.backend)), flush=True)
+        print("RESULT " + json.dumps(worker(a.worker, a.num_envs, a.iterations, a.backend, device)), flush=True)
         return 0
     rows = []
-    for name in a.configs.split(","):
-        if name not in CONFIGS:
-            raise SystemExit(f"error: unknown configuration {name!r}; choose from {sorted(CONFIGS)}")
+    for name in names:
         print(f"[train_cost] {name} at {a.num_envs} envs ...", file=sys.stderr, flush=True)
         proc = subprocess.run([sys.executable, __file__, "--worker", name, "--num-envs", str(a.num_envs),
-                               "--iterations", str(a.iterations), "--backend", a.backend],
-                              capture_output=True, text=True)
+                               "--iterations", str(a.iterations), "--backend", a.backend, "--device", device],
+                              capture_output=True, text=True, check=False)
         lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
         if proc.returncode != 0 or not lines:
             rows.append({"config": name, "error": (proc.stderr.strip().splitlines() or ["?"])[-1][:200]})

@@ -10,7 +10,6 @@ does not stop the others; its run folder is OUT/NAME.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import subprocess
@@ -22,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from dexpour_ti import cli  # noqa: E402
 from dexpour_ti.task.config import ABLATIONS  # noqa: E402
 
 #: The paper's Table II numbering (Section V-B), for the markdown table.
@@ -47,24 +47,22 @@ def markdown(rows: list[dict], title: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = cli.parser(__doc__, seed=0)
     p.add_argument("--preset", default="quick", help="training preset for every configuration (equal budgets)")
-    p.add_argument("--iterations", type=int, default=None)
-    p.add_argument("--num-envs", type=int, default=None)
+    p.add_argument("--iterations", type=cli.positive_int, default=None)
+    p.add_argument("--num-envs", type=cli.positive_int, default=None)
     p.add_argument("--configs", default=",".join(ABLATIONS), help="comma-separated subset of the seven")
-    p.add_argument("--eval-episodes", type=int, default=10)
-    p.add_argument("--eval-num-envs", type=int, default=10)
-    p.add_argument("--fill", type=float, default=0.7)
-    p.add_argument("--eval-liquid", default="fluid")
-    p.add_argument("--episode-seconds", type=float, default=None, help="(tests) shorter episodes")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--backend", default="taichi-cpu")
+    p.add_argument("--eval-episodes", type=cli.positive_int, default=10)
+    p.add_argument("--eval-num-envs", type=cli.positive_int, default=10)
+    p.add_argument("--fill", type=cli.fill_fraction, default=0.7)
+    p.add_argument("--eval-liquid", default="fluid", choices=cli.LIQUIDS, help="the liquid the policies are evaluated in")
+    p.add_argument("--episode-seconds", type=cli.positive_float, default=None, help="(tests) shorter episodes")
     p.add_argument("--out", default=str(ROOT / "runs" / "ablation"))
-    args = p.parse_args(argv)
+    args = cli.parse(p, argv)
     configs = [c.strip() for c in args.configs.split(",") if c.strip()]
     unknown = [c for c in configs if c not in ABLATIONS]
     if unknown:
-        raise SystemExit(f"error: unknown ablation(s) {unknown}; choose from {sorted(ABLATIONS)}")
+        p.error(f"unknown ablation(s) {unknown}; choose from {sorted(ABLATIONS)}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []

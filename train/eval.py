@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # `python train/eval.py` from anywhere
     sys.path.insert(0, str(ROOT))
 
+from dexpour_ti import cli  # noqa: E402
 from train.device import DEVICES, resolve_device  # noqa: E402
 
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc",
@@ -105,23 +106,24 @@ def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--policy", default="expert", help="expert or random")
+    p = cli.parser(__doc__, liquid="fluid", seed=1000, json=True)
+    p.add_argument("--policy", default="expert", choices=("expert", "random"))
     p.add_argument("--checkpoint", default=None, help="a policy file (policy.pt) or a run folder; overrides --policy")
-    p.add_argument("--liquid", default="fluid", help="proxy or fluid (default: fluid)")
-    p.add_argument("--fill", type=float, default=0.7)
+    p.add_argument("--fill", type=cli.fill_fraction, default=0.7, help="fill level of the mug")
     p.add_argument("--fills", default=None, help="comma-separated fills: the paper's volume table")
-    p.add_argument("--episodes", type=int, default=20)
-    p.add_argument("--num-envs", type=int, default=10)
-    p.add_argument("--num-spheres", type=int, default=32)
-    p.add_argument("--seed", type=int, default=1000)
-    p.add_argument("--episode-seconds", type=float, default=None, help="episode time limit [s] (default: the task's)")
-    p.add_argument("--backend", default="taichi-cpu")
+    p.add_argument("--episodes", type=cli.positive_int, default=20)
+    p.add_argument("--num-envs", type=cli.positive_int, default=10)
+    p.add_argument("--num-spheres", type=cli.positive_int, default=32)
+    p.add_argument("--episode-seconds", type=cli.positive_float, default=None,
+                   help="episode time limit [s] (default: the task's)")
     p.add_argument("--device", default="auto", choices=DEVICES, help="where the policy's network runs")
-    p.add_argument("--json", default=None, help="write the result here")
     p.add_argument("--video", default=None, help="also render the first evaluation episode (its seed) to this folder "
                                                  "(viz/render.py: PNG frames and an MP4)")
-    args = p.parse_args(argv)
+    args = cli.parse(p, argv)
+    try:
+        fills = [cli.fill_fraction(f) for f in args.fills.split(",")] if args.fills else [args.fill]
+    except argparse.ArgumentTypeError as e:
+        p.error(f"argument --fills: {e}")
     from dexpour_ti.backend import init_backend
 
     try:
@@ -129,7 +131,6 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         p.error(str(e))
     init_backend(args.backend, quiet=True)
-    fills = [float(f) for f in args.fills.split(",")] if args.fills else [args.fill]
     results = [evaluate(args.policy, args.liquid, f, args.episodes, args.num_envs, args.seed, args.num_spheres,
                         checkpoint=args.checkpoint, episode_seconds=args.episode_seconds, device=device) for f in fills]
     result = results[0] if len(results) == 1 else {"table": results}

@@ -8,7 +8,6 @@ collapse seen in the training curve). The checkpoint's pickles are read, so only
 
 from __future__ import annotations
 
-import argparse
 import json
 import pickle
 import sys
@@ -18,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from dexpour_ti import cli  # noqa: E402
 from train.device import DEVICES, resolve_device  # noqa: E402
 
 
@@ -44,11 +44,11 @@ def export_checkpoint(ck: Path, out: Path, device: str = "cpu") -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = cli.parser(__doc__, backend=False)
     p.add_argument("checkpoint", type=Path, help="RUN/checkpoints/iter_N")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--device", default="auto", choices=DEVICES, help="where torch loads the checkpoint")
-    a = p.parse_args(argv)
+    a = cli.parse(p, argv)
     try:
         device = resolve_device(a.device)
     except ValueError as e:

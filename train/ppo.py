@@ -30,8 +30,9 @@ import numpy as np  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
 from train.curriculum import ADVANCE_RULES, AdvanceRule, CurriculumSchedule  # noqa: E402
+from dexpour_ti import cli  # noqa: E402
 from train.device import DEVICES, resolve_device  # noqa: E402
-from train.provenance import provenance  # noqa: E402
+from dexpour_ti.provenance import provenance  # noqa: E402
 from train.presets import PRESETS, PPOSettings, TrainPreset, preset as get_preset  # noqa: E402
 
 EPISODE_KEYS = ("episode_return", "episode_length", "transfer_efficiency", "spilled_fraction", "align_success",
@@ -260,20 +261,21 @@ def load_checkpoint(ck: Path, env, p: TrainPreset, device: str = "cpu"):
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
-    p.add_argument("--backend", default="taichi-cpu", help="taichi-cpu or taichi-cuda")
+    from dexpour_ti.task.config import ABLATIONS
+
+    p = cli.parser(__doc__, liquid="proxy", seed=0)
     p.add_argument("--device", default="auto", choices=DEVICES,
                    help="where torch runs (auto: CUDA when torch sees a device)")
-    p.add_argument("--preset", default="cpu", help=f"one of {sorted(PRESETS)} (default cpu)")
-    p.add_argument("--num-envs", type=int, default=None, help="override the preset's env count (paper: 2048)")
-    p.add_argument("--iterations", type=int, default=None, help="override the preset's PPO iterations")
-    p.add_argument("--liquid", default="proxy", help="train on proxy spheres (default) or fluid")
-    p.add_argument("--fill", type=float, default=0.7)
-    p.add_argument("--episode-seconds", type=float, default=14.0, help="episode time limit [s]")
-    p.add_argument("--ablation", default="full_curriculum", help="reward preset (see dexpour_ti.task.config.ABLATIONS)")
-    p.add_argument("--demos", type=int, default=0, help="expert episodes for a behaviour-cloning warm start (0: pure PPO)")
-    p.add_argument("--dagger-rounds", type=int, default=2)
+    p.add_argument("--preset", default="cpu", choices=sorted(PRESETS), help="run size (train/presets.py)")
+    p.add_argument("--num-envs", type=cli.positive_int, default=None, help="override the preset's env count (paper: 2048)")
+    p.add_argument("--iterations", type=cli.positive_int, default=None, help="override the preset's PPO iterations")
+    p.add_argument("--fill", type=cli.fill_fraction, default=0.7, help="fill level of the mug")
+    p.add_argument("--episode-seconds", type=cli.positive_float, default=14.0, help="episode time limit [s]")
+    p.add_argument("--ablation", default="full_curriculum", choices=sorted(ABLATIONS),
+                   help="reward preset (dexpour_ti.task.config.ABLATIONS)")
+    p.add_argument("--demos", type=cli.nonnegative_int, default=0,
+                   help="expert episodes for a behaviour-cloning warm start (0: pure PPO)")
+    p.add_argument("--dagger-rounds", type=cli.nonnegative_int, default=2)
     p.add_argument("--demo-noise", type=float, default=0.3, help="noise on the expert's executed actions (DART)")
     p.add_argument("--obs", default=None, choices=sorted(OBSERVATIONS),
                    help="paper: the paper's 104 values; bc: without the previous action, with the joint "
@@ -282,24 +284,25 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="when a curriculum stage ends: at its iteration (the paper's schedule, scaled by the "
                         "preset), at the samples that iteration means at the preset's env count, or when its "
                         "gate (mu, then v) fires in --curriculum-rate of the last --curriculum-window episodes")
-    p.add_argument("--curriculum-rate", type=float, default=0.3)
-    p.add_argument("--curriculum-window", type=int, default=64, help="episodes")
+    p.add_argument("--curriculum-rate", type=cli.positive_float, default=0.3)
+    p.add_argument("--curriculum-window", type=cli.positive_int, default=64, help="episodes")
     p.add_argument("--curriculum-ceiling", action="store_true",
                    help="competence: end a stage at its iteration end even if the gate rate was not reached")
     p.add_argument("--random-start", default=None, action=argparse.BooleanOptionalAction,
                    help="start each env's first episode at a random elapsed time, so that episodes do not "
                         "all end together (default: on for pure PPO, off with --demos: the clone reads the time)")
-    p.add_argument("--max-minutes", type=float, default=None, help="stop (and save) after this much wall time")
-    p.add_argument("--checkpoint-every", type=int, default=None)
-    p.add_argument("--video-every", type=int, default=0,
+    p.add_argument("--max-minutes", type=cli.positive_float, default=None, help="stop (and save) after this much wall time")
+    p.add_argument("--checkpoint-every", type=cli.positive_int, default=None)
+    p.add_argument("--video-every", type=cli.nonnegative_int, default=0,
                    help="every N iterations, render an episode of the current policy to RUN/videos/ (0: never)")
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--run-dir", default=None, help="default runs/ppo/<preset>-<ablation>-<time>")
     p.add_argument("--resume", default=None, help="a run folder: continue it from its latest checkpoint")
     p.add_argument("--overwrite", action="store_true", help="start afresh in a --run-dir that already holds a run")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--no-plot", action="store_true", help="skip reward.png at the end")
-    a = p.parse_args(argv)
+    a = cli.parse(p, argv)
+    if a.curriculum_rate > 1.0:
+        p.error(f"--curriculum-rate is a fraction in (0, 1], got {a.curriculum_rate}")
     if a.obs is None:
         a.obs = "bc" if a.demos > 0 else "paper"
     if a.random_start is None:

@@ -8,7 +8,6 @@ dynamics coupled to the particle world, the mug lifted by contact friction only.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -21,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from dexpour_ti import backend  # noqa: E402
+from dexpour_ti import backend, cli  # noqa: E402
 
 
 def draw_scene(ax, model, centres, mug_pos, mug_quat, particles, mug_geometry) -> None:
@@ -45,12 +44,10 @@ def draw_scene(ax, model, centres, mug_pos, mug_quat, particles, mug_geometry) -
     ax.view_init(20, -125)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--liquid", choices=("proxy", "fluid"), default="proxy")
-    parser.add_argument("--backend", default="taichi-cpu", choices=backend.BACKENDS)
+def main(argv: list[str] | None = None) -> None:
+    parser = cli.parser(__doc__, liquid="proxy")
     parser.add_argument("--out", type=Path, default=Path("runs/grasp"))
-    args = parser.parse_args()
+    args = cli.parse(parser, argv)
     backend.init_backend(args.backend)
     from tqdm import tqdm
 

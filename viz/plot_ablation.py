@@ -9,7 +9,6 @@ The three rates share the left panel, the cup's RMSE acceleration (other units) 
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import sys
@@ -22,6 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from dexpour_ti import cli  # noqa: E402
 from viz.plot_training import save_figure  # noqa: E402
 
 RATES = (("transfer_efficiency", "transfer efficiency"), ("align_success", "align success"),
@@ -82,11 +82,11 @@ def plot(table: str | Path, out: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = cli.parser(__doc__, backend=False)
     p.add_argument("table", type=Path, help="ablation CSV: config, transfer_efficiency, align_success, "
                                             "grasp_success, rmse_cup_acc")
     p.add_argument("--out", type=Path, required=True, help="PNG path; the SVG goes next to it")
-    args = p.parse_args(argv)
+    args = cli.parse(p, argv)
     paths = plot(args.table, args.out)
     print(f"wrote {paths[0]} and {paths[1]}")
     return 0

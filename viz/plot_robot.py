@@ -7,7 +7,6 @@ A quick matplotlib look at what the simulator sees (the GGUI renderer is viz/ren
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from dexpour_ti import backend  # noqa: E402
+from dexpour_ti import backend, cli  # noqa: E402
 
 
 def draw(ax, centres: np.ndarray, radii: np.ndarray, hand: np.ndarray, mug_xy: tuple[float, float]) -> None:
@@ -43,11 +42,10 @@ def draw(ax, centres: np.ndarray, radii: np.ndarray, hand: np.ndarray, mug_xy: t
     ax.set_zlabel("z [m]")
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--backend", default="taichi-cpu", choices=backend.BACKENDS)
+def main(argv: list[str] | None = None) -> None:
+    parser = cli.parser(__doc__)
     parser.add_argument("--out", type=Path, default=Path("runs/robot/home_pose.png"))
-    args = parser.parse_args()
+    args = cli.parse(parser, argv)
     backend.init_backend(args.backend)
     from dexpour_ti.robot import constants
     from dexpour_ti.robot.kinematics import BatchedKinematics

@@ -14,7 +14,6 @@ counts), raw values faint.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -28,6 +27,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from dexpour_ti import cli  # noqa: E402
 from dexpour_ti.task.config import GOAL_TERMS, MOTION_TERMS, STAGE_TERMS  # noqa: E402
 
 STAGE_TITLES = {1: "stage 1: reach", 2: "stage 2: grasp", 3: "stage 3: lift and carry", 4: "stage 4: pour"}
@@ -174,13 +174,13 @@ def save_figure(fig, out: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = cli.parser(__doc__, backend=False)
     p.add_argument("runs", nargs="+", type=Path, help="run folders holding progress.csv and config.json")
     p.add_argument("--out", type=Path, required=True, help="PNG path; the SVG goes next to it")
-    p.add_argument("--smooth", type=int, default=None, help="moving-average window [logged episodes' iterations] "
+    p.add_argument("--smooth", type=cli.positive_int, default=None, help="moving-average window [logged episodes' iterations] "
                                                             "(default: 1/25 of them)")
     p.add_argument("--x", default="iteration", choices=("iteration", "timesteps"), help="x axis")
-    args = p.parse_args(argv)
+    args = cli.parse(p, argv)
     paths = plot(args.runs, args.out, window=args.smooth, x_key=args.x)
     print(f"wrote {paths[0]} and {paths[1]}")
     return 0

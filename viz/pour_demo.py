@@ -8,7 +8,6 @@ Reads simulation state only; the robot is drawn as its collision spheres.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -21,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from dexpour_ti import backend  # noqa: E402
+from dexpour_ti import backend, cli  # noqa: E402
 
 SNAPSHOTS = (2.0, 4.5, 7.0, 8.5, 9.6, 10.6)
 
@@ -51,13 +50,10 @@ def side_view(ax, u, s, title, mug_pos, mug_axis, spheres, radii, hand, particle
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--liquid", default="fluid", choices=("proxy", "fluid"))
-    p.add_argument("--fill", type=float, default=0.7)
-    p.add_argument("--seed", type=int, default=3)
-    p.add_argument("--backend", default="taichi-cpu")
+    p = cli.parser(__doc__, liquid="fluid", seed=3)
+    p.add_argument("--fill", type=cli.fill_fraction, default=0.7)
     p.add_argument("--out", default="runs/pour")
-    args = p.parse_args(argv)
+    args = cli.parse(p, argv)
     backend.init_backend(args.backend, quiet=True)
     from dexpour_ti.physics.config import Liquid
     from dexpour_ti.task.config import TaskConfig

@@ -14,7 +14,6 @@ writes to the world; `render_episode` is the API for evaluation scripts (train/e
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import sys
@@ -26,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from dexpour_ti import cli  # noqa: E402
 
 if TYPE_CHECKING:
     from dexpour_ti.physics.config import BowlGeometry, MugGeometry
@@ -603,27 +603,24 @@ def _resolution(text: str) -> tuple[int, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = cli.parser(__doc__, liquid="fluid", seed=3)
     p.add_argument("--policy", default="expert", choices=("expert", "random"))
     p.add_argument("--checkpoint", default=None, help="a trained policy file (policy.pt) or run folder, read by "
                                                       "train.policy_io.load_policy; overrides --policy")
-    p.add_argument("--liquid", default="fluid", choices=("proxy", "fluid"))
-    p.add_argument("--fill", type=float, default=0.7, help="fill level of the mug (fraction of its capacity)")
+    p.add_argument("--fill", type=cli.fill_fraction, default=0.7, help="fill level of the mug (fraction of its capacity)")
     p.add_argument("--out", type=Path, default=Path("runs/frames"))
-    p.add_argument("--every", type=int, default=4, help="one frame every K control steps (60 steps per second)")
-    p.add_argument("--fps", type=float, default=30.0, help="playback frame rate of the MP4 / GIF")
+    p.add_argument("--every", type=cli.positive_int, default=4, help="one frame every K control steps (60 steps per second)")
+    p.add_argument("--fps", type=cli.positive_float, default=30.0, help="playback frame rate of the MP4 / GIF")
     p.add_argument("--gif", action="store_true", help="also write a half-size GIF")
     p.add_argument("--no-png", action="store_true", help="write the video only")
     p.add_argument("--camera", default="side", choices=CAMERAS)
-    p.add_argument("--seed", type=int, default=3)
-    p.add_argument("--episode-seconds", type=float, default=None, help="episode time limit [s] (default: the task's)")
+    p.add_argument("--episode-seconds", type=cli.positive_float, default=None, help="episode time limit [s] (default: the task's)")
     p.add_argument("--side-by-side", action="store_true", help="proxy (left) and fluid (right), same policy and seed")
-    p.add_argument("--num-envs", type=int, default=1)
+    p.add_argument("--num-envs", type=cli.positive_int, default=1)
     p.add_argument("--env", type=int, default=0, help="which env of the batch to render")
     p.add_argument("--grid", action="store_true", help="render every env of the batch, tiled")
     p.add_argument("--resolution", type=_resolution, default=(960, 544), help="WxH of one panel [px]")
-    p.add_argument("--backend", default="taichi-cpu")
-    args = p.parse_args(argv)
+    args = cli.parse(p, argv)
     from dexpour_ti.backend import init_backend
 
     init_backend(args.backend, quiet=True)
