@@ -499,6 +499,11 @@ def train(args: argparse.Namespace) -> int:
             say(f"[ppo] reward plot {run / 'reward.png'}")
         except ImportError as e:
             say(f"[ppo] no reward plot ({e})")
+    best_pt = run / "policy_best.pt"
+    pick = best_pt if best_pt.is_file() else run / "policy.pt"
+    say(f"[ppo] evaluate and watch it:\n  python train/eval.py --checkpoint {pick} --liquid fluid --fill {args.fill} "
+        f"--episodes 10\n  python viz/render.py --checkpoint {pick} --liquid fluid --fill {args.fill} "
+        f"--out {run / 'render'}")
     env.close()
     return 0
 
