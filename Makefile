@@ -6,17 +6,26 @@ PY := $(VENV)/bin/python
 # The torch wheel is pinned in the set-up path: torch==2.13.0 is the CPU build on the reference
 # machine. A CUDA user installs their own torch build into $(VENV) first, or overrides TORCH.
 TORCH ?= torch==2.13.0
+# Where pip looks for that torch: empty is pip's default index (the reference machine's registry
+# serves the CPU wheel); elsewhere point it at PyTorch's CPU or CUDA index, e.g.
+# `make train TORCH_INDEX=https://download.pytorch.org/whl/cpu`.
+TORCH_INDEX ?=
 STAMP := $(VENV)/.dexpour-ti-installed
 BACKEND ?= taichi-cpu
 
 .PHONY: install test train demo bench spheres clean
 
 $(STAMP): pyproject.toml
+	@echo "[setup] virtualenv $(VENV) (the first install fills about 2.5 GB and takes minutes)"
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install --quiet "$(TORCH)"
+	@$(PY) -c "import torch" 2>/dev/null && echo "[setup] torch already installed" || { \
+	  echo "[setup] installing $(TORCH)$(if $(TORCH_INDEX), from $(TORCH_INDEX))"; \
+	  $(PY) -m pip install --quiet "$(TORCH)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX)); }
+	@echo "[setup] installing dexpour-ti and its dependencies (taichi, pin, stable-baselines3, ...)"
 	$(PY) -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
+	@echo "[setup] done"
 
 install: $(STAMP)
 
