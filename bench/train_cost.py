@@ -122,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         a.md.parent.mkdir(parents=True, exist_ok=True)
         a.md.write_text(table)
     print(table, file=sys.stderr)
-    emit({"benchmark": "train_cost", "num_envs": a.num_envs, "iterations": a.iterations, "results": rows}, a.json)
+    emit({"benchmark": "train_cost", "num_envs": a.num_envs, "iterations": a.iterations, "results": rows}, a.json,
+         backend=a.backend, device=device)
     return 0
 
 

@@ -1,4 +1,5 @@
-"""Shared fixtures: Taichi is initialised once per test session on the CPU backend."""
+"""Shared fixtures: Taichi is initialised once per test session, on the CPU backend unless
+DEXPOUR_TEST_BACKEND names another (bench/gpu_check.sh runs the physics, robot and task tests on CUDA)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import pytest
 from dexpour_ti import backend
 
 # One Taichi init for the whole session. DEXPOUR_TI_DEBUG=1 turns on Taichi's bounds checks.
-backend.init_backend("taichi-cpu", debug=os.environ.get("DEXPOUR_TI_DEBUG") == "1")
+TEST_BACKEND = os.environ.get("DEXPOUR_TEST_BACKEND", "taichi-cpu")
+backend.init_backend(TEST_BACKEND, debug=os.environ.get("DEXPOUR_TI_DEBUG") == "1")
 
 
 @pytest.fixture(scope="session")

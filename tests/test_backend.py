@@ -13,10 +13,13 @@ def test_unknown_backend_is_refused_with_the_valid_names():
 
 
 def test_backend_is_initialised_once():
-    assert backend.current_backend() == "taichi-cpu"
-    assert backend.init_backend("taichi-cpu") == "taichi-cpu"  # idempotent
+    from tests.conftest import TEST_BACKEND
+
+    other = "taichi-cuda" if TEST_BACKEND == "taichi-cpu" else "taichi-cpu"
+    assert backend.current_backend() == TEST_BACKEND
+    assert backend.init_backend(TEST_BACKEND) == TEST_BACKEND  # idempotent
     with pytest.raises(RuntimeError, match="already initialised"):
-        backend.init_backend("taichi-cuda")
+        backend.init_backend(other)
 
 
 @pytest.mark.parametrize("name,expect", [("taichi-cpu", "taichi-cpu"), ("taichi-gpu", "unknown backend 'taichi-gpu'")])
