@@ -13,7 +13,7 @@ TORCH_INDEX ?=
 STAMP := $(VENV)/.dexpour-ti-installed
 BACKEND ?= taichi-cpu
 
-.PHONY: install test train demo bench spheres clean
+.PHONY: install test train train-pure demo bench spheres clean
 
 $(STAMP): pyproject.toml
 	@echo "[setup] virtualenv $(VENV) (the first install fills about 2.5 GB and takes minutes)"
@@ -32,11 +32,20 @@ install: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
-# The main job on a small default: pure PPO with the paper's settings, the `quick` preset (6 min
-# measured on 2 cores). Leaves runs/ppo/quick/ with a checkpoint, policy.pt, progress.csv, TensorBoard
-# logs and reward.png. The paper's scale is `--preset paper` on a GPU; see README for the rest.
+# The main job on a small default, about 7 minutes on 2 cores: behaviour cloning from 16 scripted-expert
+# episodes + one DAgger round, then 50 PPO iterations (the `quick` preset's 16 envs); it pours
+# (README). Leaves runs/ppo/quick/ with policy_best.pt, policy.pt, checkpoints, progress.csv,
+# TensorBoard logs and reward.png, and prints the commands that evaluate and render it.
+# `make train-pure` is the paper's method (pure PPO) on the same preset; the paper's scale is
+# `--preset paper` on a GPU; see README for the rest.
 train: $(STAMP)
-	$(PY) train/ppo.py --preset quick --backend $(BACKEND) --run-dir runs/ppo/quick --overwrite
+	@echo "[train] behaviour cloning (16 expert episodes, 1 DAgger round) + 50 PPO iterations, proxies, about 7 min on 2 cores"
+	$(PY) train/ppo.py --preset quick --demos 16 --dagger-rounds 1 --ablation full --iterations 50 --seed 1 \
+	  --backend $(BACKEND) --run-dir runs/ppo/quick --overwrite
+
+train-pure: $(STAMP)
+	@echo "[train] pure PPO with the paper's settings, the quick preset (250 iterations, about 6 min on 2 cores)"
+	$(PY) train/ppo.py --preset quick --backend $(BACKEND) --run-dir runs/ppo/quick_pure --overwrite
 
 # The scripted expert: its pour evaluated on the task (proxies) and rendered in fluid.
 demo: $(STAMP)
