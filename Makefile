@@ -13,7 +13,7 @@ TORCH_INDEX ?=
 STAMP := $(VENV)/.dexpour-ti-installed
 BACKEND ?= taichi-cpu
 
-.PHONY: install test train train-pure demo bench spheres clean
+.PHONY: install test test-fast train train-pure demo bench spheres clean
 
 $(STAMP): pyproject.toml
 	@echo "[setup] virtualenv $(VENV) (the first install fills about 2.5 GB and takes minutes)"
@@ -31,6 +31,11 @@ install: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# The inner loop: the suite without the tests marked slow (whole episodes, training runs, the grasp,
+# robustness and fluid scenes) or render (GGUI).
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow and not render"
 
 # The main job on a small default, about 7 minutes on 2 cores: behaviour cloning from 16 scripted-expert
 # episodes + one DAgger round, then 50 PPO iterations (the `quick` preset's 16 envs); it pours

@@ -76,6 +76,7 @@ def test_bad_state_arrays_are_refused(small_world):
         small_world.set_particles([0], np.zeros((1, 2, 3)) + 0.5, mass=0.0)
 
 
+@pytest.mark.slow
 def test_reset_of_a_subset_leaves_the_other_envs_untouched(small_world):
     small_world.set_particles(None, np.array([[[0, 0, 0.5]], [[0.1, 0, 0.6]]]))
     small_world.step()

@@ -5,6 +5,7 @@ world's own step exactly as it is, and a sphere rests on the floor by impulses t
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dexpour_ti.physics import scene
 from dexpour_ti.physics.config import Liquid, MugGeometry, WorldConfig
@@ -16,6 +17,7 @@ BALL_MASS = 0.1  # [kg]
 BALL_RADIUS = 0.02  # [m]
 
 
+@pytest.mark.slow
 def test_a_ball_hitting_a_free_mug_conserves_momentum():
     mug = MugGeometry()
     cfg = WorldConfig(num_envs=2, max_particles=0, liquid=Liquid.PROXY, mug=mug, gravity=(0.0, 0.0, 0.0))
@@ -43,6 +45,7 @@ def test_a_ball_hitting_a_free_mug_conserves_momentum():
     assert np.abs(v_mug[:, 1:]).max() < 1e-4 * speed.max() and np.abs(w_mug).max() < 1e-2
 
 
+@pytest.mark.slow
 def test_spheres_that_touch_nothing_change_nothing():
     mug = MugGeometry()
     cfg = WorldConfig(num_envs=2, max_particles=8, liquid=Liquid.PROXY, mug=mug)

@@ -16,6 +16,8 @@ from dexpour_ti.physics.accounting import LiquidAccounting
 from dexpour_ti.physics.config import BowlGeometry, BoxContainer, Liquid, MugGeometry, WorldConfig
 from dexpour_ti.physics.world import World
 
+pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
+
 D = 0.01  # particle spacing [m]
 NX, NZ = 8, 16  # column: NX x NX x NZ particles
 BOX = BoxContainer(center_xy=(-0.6, 0.0), inner_size=(NX * D, NX * D), height=0.4)

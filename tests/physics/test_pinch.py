@@ -13,12 +13,15 @@ Threshold mu* = (m_mug + m_liquid) g / (2 N); swept at 0.7 to 2 mu*.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from dexpour_ti.physics import scene
 from dexpour_ti.physics.config import Liquid, MugGeometry, WorldConfig
 from dexpour_ti.physics.world import World
 
 from .point_masses import PointMasses
+
+pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
 
 SQUEEZE = 5.0  # [N] per jaw
 JAW_MASS = 0.05  # [kg] along the squeeze axis

@@ -134,6 +134,7 @@ def test_env_leaving_the_world_is_flagged_and_frozen(run):
     assert np.all(np.isfinite(run["traj"]))
 
 
+@pytest.mark.slow
 def test_batch_invariance_and_determinism(run):
     """Env 1 of the batch of 8 evolves exactly as the same experiment alone and as its twin env 5;
     reruns are identical."""

@@ -16,6 +16,8 @@ import pytest
 from dexpour_ti.physics.config import Liquid
 from dexpour_ti.robot.scripted_grasp import hold_metrics, run_grasp
 
+pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
+
 
 @pytest.fixture(scope="module")
 def proxy_run():

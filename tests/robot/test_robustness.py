@@ -6,9 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
 from dexpour_ti.robot import constants, ik
 from dexpour_ti.robot.stress import random_target_scene, sphere_depths
+
+pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
 
 NUM_ENVS, STEPS = 16, 300
 

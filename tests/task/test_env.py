@@ -11,6 +11,8 @@ from dexpour_ti.physics.config import Liquid
 from dexpour_ti.task.config import TaskConfig
 from dexpour_ti.task.env import DexPourVecEnv
 
+pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
+
 STEPS = 12  # time limit of the test env (0.2 s)
 
 

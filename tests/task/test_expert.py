@@ -12,6 +12,8 @@ from dexpour_ti.task.config import STAGE_TERMS, TaskConfig
 from dexpour_ti.task.env import DexPourVecEnv
 from dexpour_ti.task.expert import ScriptedExpert
 
+pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
+
 
 @pytest.fixture(scope="module")
 def expert_env():

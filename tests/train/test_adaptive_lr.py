@@ -57,6 +57,7 @@ def test_callback_feeds_the_previous_kl_to_the_schedule():
     assert model.lr_schedule(0.2) == pytest.approx(5e-4)
 
 
+@pytest.mark.slow
 def test_ppo_runs_on_the_task_adapter_with_the_schedule():
     """SB3 PPO collects and updates on the SB3 adapter; the adaptive rate is what the optimiser uses."""
     from stable_baselines3 import PPO

@@ -14,6 +14,8 @@ import torch
 from train import bc, policy_io, ppo
 from train.presets import preset
 
+pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
+
 ARGS = ["--preset", "smoke", "--no-progress", "--no-plot", "--episode-seconds", "1.0"]
 
 

@@ -11,6 +11,8 @@ import pytest
 
 from viz import render
 
+pytestmark = pytest.mark.render  # (make test-fast leaves these out)
+
 RES = (320, 240)
 
 
