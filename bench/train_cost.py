@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench._emit import emit  # noqa: E402
 from dexpour_ti import cli  # noqa: E402
-from train.device import DEVICES, resolve_device  # noqa: E402
+from train.device import DEVICES, device_or_usage_error  # noqa: E402
 
 CONFIGS = {
     "proxy_32": {"liquid": "proxy", "particles": 32},
@@ -98,10 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [n for n in names if n not in CONFIGS]
     if unknown:
         ap.error(f"unknown configuration(s) {unknown}; choose from {sorted(CONFIGS)}")
-    try:
-        device = resolve_device(a.device)
-    except ValueError as e:
-        ap.error(str(e))
+    device = device_or_usage_error(ap, a.device)
     if a.worker:
         print("RESULT " + json.dumps(worker(a.worker, a.num_envs, a.iterations, a.backend, device)), flush=True)
         return 0

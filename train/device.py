@@ -20,3 +20,11 @@ def resolve_device(name: str) -> str:
         build = f"built for CUDA {torch.version.cuda}" if torch.version.cuda else "a CPU-only build"
         raise ValueError(f"--device cuda, but torch {torch.__version__} ({build}) sees no CUDA device")
     return name
+
+
+def device_or_usage_error(parser, name: str) -> str:
+    """`resolve_device(name)`, or the parser's usage error (exit 2) naming what torch lacks."""
+    try:
+        return resolve_device(name)
+    except ValueError as e:
+        parser.error(str(e))

@@ -25,7 +25,7 @@ if str(ROOT) not in sys.path:  # `python train/eval.py` from anywhere
     sys.path.insert(0, str(ROOT))
 
 from dexpour_ti import cli  # noqa: E402
-from train.device import DEVICES, resolve_device  # noqa: E402
+from train.device import DEVICES, device_or_usage_error  # noqa: E402
 
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc",
            "episode_length", "joint_limit_clamps", "depenetration_caps", "friction_cone_clamps")
@@ -126,10 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"argument --fills: {e}")
     from dexpour_ti.backend import init_backend
 
-    try:
-        device = resolve_device(args.device)
-    except ValueError as e:
-        p.error(str(e))
+    device = device_or_usage_error(p, args.device)
     init_backend(args.backend, quiet=True)
     results = [evaluate(args.policy, args.liquid, f, args.episodes, args.num_envs, args.seed, args.num_spheres,
                         checkpoint=args.checkpoint, episode_seconds=args.episode_seconds, device=device) for f in fills]

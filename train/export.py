@@ -18,7 +18,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from dexpour_ti import cli  # noqa: E402
-from train.device import DEVICES, resolve_device  # noqa: E402
+from train.device import DEVICES, device_or_usage_error  # noqa: E402
 
 
 def export_checkpoint(ck: Path, out: Path, device: str = "cpu") -> Path:
@@ -49,10 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--device", default="auto", choices=DEVICES, help="where torch loads the checkpoint")
     a = cli.parse(p, argv)
-    try:
-        device = resolve_device(a.device)
-    except ValueError as e:
-        p.error(str(e))
+    device = device_or_usage_error(p, a.device)
     print(f"wrote {export_checkpoint(a.checkpoint, a.out, device)}")
     return 0
 
