@@ -119,8 +119,8 @@ def main(argv: list[str] | None = None) -> None:
             from dexpour_ti.robot.stress import sphere_depths
 
             clamps += int(sc.robot.limit_clamp_count().sum())
-            capped += int(sc.robot.depenetration_cap_count().sum())
-            caps += int(sc.robot.friction_cap_count().sum())
+            capped += int(sc.robot.contacts.depenetration_cap_count().sum())
+            caps += int(sc.robot.contacts.friction_cap_count().sum())
             floor, mug = sphere_depths(sc.robot)
             depth_floor, depth_mug = np.maximum(depth_floor, floor.max(axis=1)), np.maximum(depth_mug, mug.max(axis=1))
     ti.sync()

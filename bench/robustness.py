@@ -52,8 +52,8 @@ def main(argv: list[str] | None = None) -> None:
     for k in tqdm(range(args.steps), desc="random targets", unit="step", mininterval=5.0):
         sc.advance(k)
         clamps += int(sc.robot.limit_clamp_count().sum())
-        capped += int(sc.robot.depenetration_cap_count().sum())
-        caps += int(sc.robot.friction_cap_count().sum())
+        capped += int(sc.robot.contacts.depenetration_cap_count().sum())
+        caps += int(sc.robot.contacts.friction_cap_count().sum())
         if k % args.check_every == 0 or k == args.steps - 1:
             q, qd = sc.robot.state()
             nan |= not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))

@@ -5,9 +5,10 @@ Every field has the env axis first; one `step()` advances all envs by `ctrl_dt` 
 substeps. Per substep: predict (gravity, symplectic Euler) -> neighbour lists -> `iterations` x
 [liquid constraint (PBF density or sphere contacts, Jacobi) -> particle pass (the liquid's correction,
 static shapes, the mug two-way) -> mug pass (impulses on the mug applied, mug vs static shapes)] ->
-velocities from positions -> XSPH. Moving collision spheres driven from outside (the robot) are
-coupled in by `dexpour_ti.physics.coupler.Coupler`, whose step runs these stages with its own between
-them. All sums that feed back into the state run in a fixed order (deterministic on the CPU).
+velocities from positions -> XSPH. Collision spheres placed from outside (the robot) come in through
+`dexpour_ti.physics.sphere_contacts.SphereContacts`; the robot's coupler (robot/coupling.py) runs these
+stages with the contacts' and the articulation's between them. All sums that feed back into the state
+run in a fixed order (deterministic on the CPU).
 """
 
 import math
@@ -557,7 +558,7 @@ class World:
         self.time += self.cfg.ctrl_dt
 
     def step(self) -> None:
-        """Advance every env by ctrl_dt: the world alone (no driven spheres; with them, Coupler.step)."""
+        """Advance every env by ctrl_dt: the world alone (with the robot: RobotInWorld.step)."""
         self.begin_step()
         for k in range(self.cfg.substeps):
             self.predict(k)

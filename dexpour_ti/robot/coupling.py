@@ -1,20 +1,22 @@
-"""The robot in the world: the coupler whose spheres the articulation drives (see physics/coupler.py
-for the step's stages; here the three that are the robot's).
+"""The coupler: the robot, the mug, the particles and the static shapes together. `RobotInWorld.step`
+lists the control step's stages in order, the world's (particles, mug), the sphere contacts' and the
+articulation's; it is the only place that knows all three. Design: docs/physics.md.
 
-`drive`, per substep after the world's prediction:
-  1. the articulation steps (PD drives + gravity feed-forward, implicit, effort- and velocity-limited);
-  2. the spheres' new centres to the solve (where the drives alone would take them);
-`inverse_masses`, after the coupler's broad phase:
-  3. the implicit system A (M + the drives' implicit terms; a joint resting on a stop, or pushed towards
-     one within STOP_BAND by the last contacts, locked) factored, and the effective inverse masses
-     W = J A_b^-1 J^T of the spheres it listed from its blocks (A_b: the arm's 7 x 7 with the hand
-     locked, each finger's 4 x 4): the solve shares each contact impulse (with the mug, the particles,
-     the floor, the stand, the bowl) between the sphere and the other side by W;
-  after each iteration: where the impulses so far move every listed sphere, through A's factor;
-`after_solve`:
-  4. the substep's impulses on the spheres move the articulation through A's factor (XPBD: dq and
-     dq / h): every sphere ends where the last iteration put it, the joint velocities carry the impulse
-     on, and the drives feel the contacts as the state they start the next substep from.
+The robot's stages, per substep:
+  1. after the world's prediction, the articulation steps (PD drives + gravity feed-forward, implicit,
+     effort- and velocity-limited) and the spheres' centres go to the solve (where the drives alone
+     would take them);
+  2. after the contacts' broad phase, the implicit system A (M + the drives' implicit terms; a joint
+     resting on a stop, or pushed towards one within STOP_BAND by the last contacts, locked) is
+     factored, and the effective inverse masses W = J A_b^-1 J^T of the spheres it listed come from its
+     blocks (A_b: the arm's 7 x 7 with the hand locked, each finger's 4 x 4): the solve shares each
+     contact impulse (with the mug, the particles, the floor, the stand, the bowl) between the sphere
+     and the other side by W;
+  3. after each iteration, where the impulses so far move every listed sphere, through A's factor;
+  4. after the iterations, the substep's impulses on the spheres move the articulation through A's
+     factor (XPBD: dq and dq / h): every sphere ends where the last iteration put it, the joint
+     velocities carry the impulse on, and the drives feel the contacts as the state they start the
+     next substep from.
 There is no position projection: a pinned mug, the floor and a stop stop the arm by impulses alone.
 So a finger pushes the mug only as hard as its drive (0.5 N m per joint) allows, and the mug pushes
 back on the fingers and the arm; nothing attaches the mug to the hand.
@@ -24,7 +26,7 @@ import numpy as np
 import taichi as ti
 
 from dexpour_ti.physics.config import CouplerConfig
-from dexpour_ti.physics.coupler import Coupler
+from dexpour_ti.physics.sphere_contacts import SphereContacts
 from dexpour_ti.physics.world import World
 from dexpour_ti.robot import constants
 from dexpour_ti.robot.dynamics import ArticulationDynamics, cholesky_factor, cholesky_solve
@@ -39,12 +41,14 @@ STOP_LOCK = 1.0e6
 
 
 @ti.data_oriented
-class RobotInWorld(Coupler):
-    """A `World` with the Franka + Allegro articulation coupled to it (one robot per env)."""
+class RobotInWorld:
+    """A `World` with the Franka + Allegro articulation coupled to it (one robot per env) through the
+    collision spheres' contacts (`contacts`)."""
 
     def __init__(self, world: World, model: RobotModel, *, gravity_compensation: bool = True,
                  cfg: CouplerConfig | None = None) -> None:
-        super().__init__(world, model.num_spheres, cfg)
+        self.world = world
+        self.contacts = SphereContacts(world, model.num_spheres, cfg)
         self.model = model
         self.num_envs = B = world.num_envs
         self.dyn = ArticulationDynamics(model, B, gravity=world.cfg.gravity)
@@ -79,7 +83,7 @@ class RobotInWorld(Coupler):
         self.jn = ti.field(ti.f64, shape=(B, D))
         tips = [int(np.flatnonzero(model.sphere_link == model.link_index(t))[0]) for t in constants.FINGERTIP_LINKS]
         self.tip_spheres = np.array(tips)
-        self.rs_radius.from_numpy(np.broadcast_to(model.sphere_radius.astype(np.float32), (B, S)).copy())
+        self.contacts.rs_radius.from_numpy(np.broadcast_to(model.sphere_radius.astype(np.float32), (B, S)).copy())
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
@@ -116,7 +120,7 @@ class RobotInWorld(Coupler):
                 self.dyn.q[i_env, i] = q_new
             self.kin.forward_env(i_env)
             for i_s in range(self.num_spheres):
-                self.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
+                self.contacts.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
 
     @ti.func
     def _func_jacobian_column(self, i_env, j, p):
@@ -133,9 +137,9 @@ class RobotInWorld(Coupler):
         for j in range(D):
             self.jn[i_env, j] = 0.0
         pushed = 0
-        for k in range(self.rs_listed_count[i_env]):
-            i_s = self.rs_listed[i_env, k]
-            imp = ti.cast(self.rs_imp_sub[i_env, i_s], ti.f64)
+        for k in range(self.contacts.rs_listed_count[i_env]):
+            i_s = self.contacts.rs_listed[i_env, k]
+            imp = ti.cast(self.contacts.rs_imp_sub[i_env, i_s], ti.f64)
             if imp.norm_sqr() > 0:
                 pushed = 1
                 for j in range(D):
@@ -152,14 +156,14 @@ class RobotInWorld(Coupler):
         D = ti.static(self.dyn.dof)
         for i_env in range(self.num_envs):
             self.pushed[i_env] = 0
-            if self.rs_listed_count[i_env] > 0 and self._func_block_response(i_env) == 1:
+            if self.contacts.rs_listed_count[i_env] > 0 and self._func_block_response(i_env) == 1:
                 self.pushed[i_env] = 1
-                for k in range(self.rs_listed_count[i_env]):
-                    i_s = self.rs_listed[i_env, k]
+                for k in range(self.contacts.rs_listed_count[i_env]):
+                    i_s = self.contacts.rs_listed[i_env, k]
                     d = ti.Vector.zero(ti.f64, 3)
                     for j in range(D):
                         d += self.jac[i_env, i_s, j] * self.work[i_env, j]
-                    self.rs_pending[i_env, i_s] = ti.cast(d, ti.f32)
+                    self.contacts.rs_pending[i_env, i_s] = ti.cast(d, ti.f32)
 
     @ti.func
     def _func_held_by_stop(self, i_env, i):
@@ -185,7 +189,7 @@ class RobotInWorld(Coupler):
     def _kernel_sphere_positions(self):
         """The spheres' centres for the solve, from the current kinematics."""
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
-            self.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
+            self.contacts.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
 
     @ti.kernel
     def _kernel_inverse_masses(self, h: ti.f64):
@@ -201,7 +205,7 @@ class RobotInWorld(Coupler):
         NA = ti.static(constants.NUM_ARM_DOF)
         D = ti.static(self.dyn.dof)
         for i_env in range(self.num_envs):
-            if self.rs_listed_count[i_env] == 0:
+            if self.contacts.rs_listed_count[i_env] == 0:
                 continue
             for i, j in ti.ndrange(D, D):
                 self.a_full[i_env, i, j] = self.dyn.M[i_env, i, j]
@@ -217,7 +221,7 @@ class RobotInWorld(Coupler):
                 for i in range(NA):
                     self.arm_minv[i_env, i, c] = self.arm_x[i_env, i]
         for i_env, f in ti.ndrange(self.num_envs, 4):
-            if self.rs_listed_count[i_env] == 0:
+            if self.contacts.rs_listed_count[i_env] == 0:
                 continue
             m = ti.Matrix.zero(ti.f64, 4, 4)
             for a in ti.static(range(4)):
@@ -233,9 +237,9 @@ class RobotInWorld(Coupler):
                             m[a, b] += STOP_LOCK
             self.finger_minv[i_env, f] = m.inverse()
         for i_env, k_listed in ti.ndrange(self.num_envs, self.num_spheres):
-            if k_listed >= self.rs_listed_count[i_env]:
+            if k_listed >= self.contacts.rs_listed_count[i_env]:
                 continue
-            i_s = self.rs_listed[i_env, k_listed]
+            i_s = self.contacts.rs_listed[i_env, k_listed]
             p = self.kin.sphere_pos[i_env, i_s]
             w = ti.Matrix.zero(ti.f64, 3, 3)
             i_l = self.kin.sphere_link[i_s]
@@ -261,12 +265,12 @@ class RobotInWorld(Coupler):
                     for k in ti.static(range(3)):
                         jac[k, a] = col[k]
                 w += jac @ self.finger_minv[i_env, f] @ jac.transpose()
-            self.rs_w[i_env, i_s] = ti.cast(w, ti.f32)
+            self.contacts.rs_w[i_env, i_s] = ti.cast(w, ti.f32)
 
     @ti.kernel
     def _kernel_sync_prev(self):
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
-            self.rs_pos_prev[i_env, i_s] = self.rs_pos[i_env, i_s]
+            self.contacts.rs_pos_prev[i_env, i_s] = self.contacts.rs_pos[i_env, i_s]
 
     # ------------------------------------------------------------------ python API
     def reset(self, q: np.ndarray, qd: np.ndarray | None = None, targets: np.ndarray | None = None) -> None:
@@ -290,33 +294,63 @@ class RobotInWorld(Coupler):
         """Joint position targets [rad], (num_envs, 23), clipped to the limits."""
         self.dyn.set_targets(target)
 
-    def drive(self, k: int) -> None:
-        # the kinematics are current here (the previous substep's, or step()'s, forward pass)
-        self.dyn.step(self.h, forward=False)
-        self.kin._kernel_forward()
-        self._kernel_sphere_positions()
-
-    def inverse_masses(self) -> None:
-        self._kernel_inverse_masses(self.h)
-
-    def after_iteration(self) -> None:
-        self._kernel_pending()
-
-    def after_solve(self, k: int) -> None:
-        self._kernel_apply_impulses(self.h, 1.0 / (self.h * self.h))
-
     def step(self) -> None:
-        """One control period: gravity feed-forward at the current pose, then the world's substeps."""
+        """Advance every env by one control period (ctrl_dt). The stages, in order:
+
+        the drives' gravity feed-forward at the current pose; the step's records cleared
+        per substep k:
+          world      predict: particles and a free mug under gravity (symplectic Euler)
+          robot      the articulation's implicit step; the spheres where the drives take them
+          contacts   broad phase: the spheres within reach of the particles, the mug, the statics
+          robot      the implicit system factored; W of the listed spheres
+          world      the liquid's neighbour lists
+          iterations x
+            world      the liquid's own constraint (PBF density or proxy contacts), Jacobi
+            contacts   per particle (that correction, statics, spheres, mug); spheres vs mug and
+                       statics; the mug's impulses applied; mug vs statics
+            robot      where the impulses so far move every listed sphere
+          robot      the substep's impulses move the articulation (the joints feel the contacts)
+          world      velocities from positions (and XSPH)
+          contacts   the spheres' start of the next substep
+        world: the mug's mean static force, the health check, the clock.
+        """
+        world, contacts, h = self.world, self.contacts, self.h
+        self._begin_step()
+        world.begin_step()
+        contacts.begin_step()
+        for k in range(world.cfg.substeps):
+            world.predict(k)
+            self._articulation_step()
+            contacts.broad_phase()
+            self._kernel_inverse_masses(h)
+            world.build_neighbours()
+            for _ in range(world.iterations):
+                contacts.iterate(world.solve_liquid())
+                self._kernel_pending()
+            self._kernel_apply_impulses(h, 1.0 / (h * h))
+            world.velocities()
+            contacts.end_substep()
+        world.end_step()
+
+    def _begin_step(self) -> None:
+        """The step's records cleared; the drives' gravity feed-forward at the current pose (on the
+        device: no host round-trip per step)."""
         self.limit_clamps.fill(0)
         self.tau_contact.fill(0)
         self.tau_drive.fill(0)
-        if self.gravity_compensation:  # on the device: no host round-trip per step
+        if self.gravity_compensation:
             self.dyn.compute_gravity()  # (its forward pass makes the kinematics current)
             self.dyn.tau_ff.copy_from(self.dyn.tau)
         else:
             self.dyn.tau_ff.fill(0)
             self.kin._kernel_forward()
-        super().step()
+
+    def _articulation_step(self) -> None:
+        """The articulation's implicit step from the current kinematics (the previous substep's, or the
+        step's first forward pass), then the spheres' centres from the new pose."""
+        self.dyn.step(self.h, forward=False)
+        self.kin._kernel_forward()
+        self._kernel_sphere_positions()
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.dyn.state()
@@ -339,7 +373,7 @@ class RobotInWorld(Coupler):
         """Mean contact with the mug over the last step: fingertip normal force [N] (num_envs, 4), its
         flag, and per sphere-carrying link whether any of its spheres touched the mug."""
         scale = 1.0 / (self.h * self.h * self.world.cfg.substeps)
-        normal = self.mug_normal_impulses() * scale
+        normal = self.contacts.mug_normal_impulses() * scale
         tip = normal[:, self.tip_spheres]
         links = np.unique(self.model.sphere_link)
         per_link = np.stack([(normal[:, self.model.sphere_link == link] > 0).any(axis=1) for link in links], axis=1)

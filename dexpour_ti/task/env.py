@@ -53,8 +53,8 @@ def obs_layout(action_dim: int, observe_time: bool = False, observe_targets: boo
 
 COUPLING_COUNTS = ("joint_limit_clamps", "depenetration_caps", "friction_cone_clamps")
 """Per env and step in `info`, summed over the episode in `final_info`: the coupling's counted limits
-(RobotInWorld.limit_clamp_count: a contact pushed a joint onto its stop; Coupler.depenetration_cap_count:
-an overlap deeper than one iteration may resolve; Coupler.friction_cap_count: a robot-mug contact slid)."""
+(RobotInWorld.limit_clamp_count: a contact pushed a joint onto its stop; SphereContacts.depenetration_cap_count:
+an overlap deeper than one iteration may resolve; SphereContacts.friction_cap_count: a robot-mug contact slid)."""
 
 
 class DexPourVecEnv(VectorEnv):
@@ -276,8 +276,8 @@ class DexPourVecEnv(VectorEnv):
         reward = np.where(blown, 0.0, rew.total)
         self.tracker.update(rew, st, in_bowl, spilled, blown)
         step_counts = {"joint_limit_clamps": self.robot.limit_clamp_count(),
-                       "depenetration_caps": self.robot.depenetration_cap_count(),
-                       "friction_cone_clamps": self.robot.friction_cap_count()}
+                       "depenetration_caps": self.robot.contacts.depenetration_cap_count(),
+                       "friction_cone_clamps": self.robot.contacts.friction_cap_count()}
         for k, v in step_counts.items():
             self.ep_counts[k] += v
         info: dict[str, Any] = {

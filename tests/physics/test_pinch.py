@@ -1,7 +1,7 @@
 """Coulomb friction of a pinch: two force-driven jaws squeeze a filled mug in the air with a known
 force N each; the mug slips if and only if 2 mu N < (mug + liquid) g.
 
-The jaws are the driven spheres of a coupler with mass only along the squeeze axis
+The jaws are point masses placed through the sphere contacts, with mass only along the squeeze axis
 (effective inverse mass diag(1/m, 0, 0): held in y and z, free to press in x), integrated here as
 XPBD particles: each substep the impulse the world gave them moves them, then the squeeze force
 drives them on. Coulomb must hold for the substep as a whole, not per constraint iteration:
@@ -53,14 +53,14 @@ def test_pinch_slips_iff_two_mu_n_is_below_the_weight():
     force = np.zeros((B, 2, 3))
     force[..., 0] = -side * SQUEEZE
     jaws = PointMasses(world, start, mass, JAW_RADIUS, force=force)
-    jaws.set_friction(None, mu, mu)
+    jaws.contacts.set_friction(None, mu, mu)
     h = cfg.dt
     z0 = world.mug_pose()[0][:, 2].copy()
     steps = round(SECONDS / cfg.ctrl_dt)
     squeeze = np.zeros(B)
     for _ in range(steps):
         jaws.step()
-        squeeze += jaws.sphere_impulses()[:, 0, 0] / (h * h * cfg.substeps * steps)  # mean push on jaw 0 [N]
+        squeeze += jaws.contacts.sphere_impulses()[:, 0, 0] / (h * h * cfg.substeps * steps)  # mean push on jaw 0 [N]
     drop = z0 - world.mug_pose()[0][:, 2]
     t = steps * cfg.ctrl_dt
     # sliding under kinetic friction mu N from each jaw: the analytic fall

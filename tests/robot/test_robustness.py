@@ -74,7 +74,7 @@ def test_a_mug_that_cannot_move_stops_the_hand():
             arm = slice(0, constants.NUM_ARM_DOF)
             contact += sc.robot.contact_torque()[0, arm] / 30
             drive += sc.robot.drive_torque()[0, arm] / 30
-        capped += int(sc.robot.depenetration_cap_count().sum())
+        capped += int(sc.robot.contacts.depenetration_cap_count().sum())
     final = float(sphere_depths(sc.robot)[1].max())
     balance = np.linalg.norm(contact + drive) / np.linalg.norm(drive)
     print(f"hand on a pinned mug: deepest sphere {worst * 1e3:.2f} mm, at the end {final * 1e3:.2f} mm, "

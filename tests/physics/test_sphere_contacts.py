@@ -1,4 +1,4 @@
-"""The coupler: a sphere's contact with the mug exchanges momentum and nothing else (a ball hitting a
+"""Sphere contacts: a sphere's contact with the mug exchanges momentum and nothing else (a ball hitting a
 free mug in zero gravity conserves the pair's linear momentum), spheres that touch nothing leave the
 world's own step exactly as it is, and a sphere rests on the floor by impulses that carry its weight."""
 
@@ -31,7 +31,7 @@ def test_a_ball_hitting_a_free_mug_conserves_momentum():
     velocity = np.zeros_like(start)
     velocity[:, 0, 0] = speed
     ball = PointMasses(world, start, BALL_MASS, BALL_RADIUS, velocity=velocity)
-    ball.set_friction(None, 0.0, 0.0)
+    ball.contacts.set_friction(None, 0.0, 0.0)
     for _ in range(6):  # 0.1 s: contact and separation
         ball.step()
     v_mug, w_mug = world.mug_velocity()
@@ -66,7 +66,7 @@ def test_spheres_that_touch_nothing_change_nothing():
     np.testing.assert_array_equal(alone.particle_positions(), coupled.particle_positions())
     for a, b in zip(alone.mug_pose(), coupled.mug_pose()):
         np.testing.assert_array_equal(a, b)
-    assert np.abs(spheres.sphere_impulses()).max() == 0.0
+    assert np.abs(spheres.contacts.sphere_impulses()).max() == 0.0
 
 
 def test_a_ball_rests_on_the_floor_by_impulses_alone():
@@ -81,9 +81,9 @@ def test_a_ball_rests_on_the_floor_by_impulses_alone():
     ball = PointMasses(world, start, BALL_MASS, BALL_RADIUS, force=weight)
     for _ in range(30):
         ball.step()
-    x_end = ball.x_pred + ball.rs_imp_sub.to_numpy() / BALL_MASS  # where the last substep's solve put it
+    x_end = ball.x_pred + ball.contacts.rs_imp_sub.to_numpy() / BALL_MASS  # where the last substep's solve put it
     z = x_end[0, 0, 2]
-    force = ball.sphere_impulses()[0, 0] / (cfg.dt ** 2 * cfg.substeps)
+    force = ball.contacts.sphere_impulses()[0, 0] / (cfg.dt ** 2 * cfg.substeps)
     v = (x_end - ball.x_start)[0, 0] / cfg.dt
     print(f"ball on the floor: overlap {(BALL_RADIUS - z) * 1e3:.4f} mm, speed {np.linalg.norm(v):.2e} m/s, "
           f"floor force {force} N against a weight of {-weight[2]:.4f} N")

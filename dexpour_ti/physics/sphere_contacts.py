@@ -1,16 +1,16 @@
-"""Collision spheres driven by an outside body (the robot's links, a test's jaws), coupled two-way to
-the world's mug and particles and pushed out of its static shapes (floor, the bowl's stand, the bowl).
-The coupler owns the spheres' state and every contact they make, and its `step` lists the control
-step's stages in order, the world's and its own. Design: docs/physics.md.
+"""Collision spheres placed by an outside body (the robot's links, a test's jaws), in contact two-way
+with the world's mug and particles and pushed out of its static shapes (floor, the bowl's stand, the
+bowl). `SphereContacts` owns the spheres' state and every contact they make, as stages that the
+body's coupler calls in its step (robot/coupling.py lists them); it knows the world, not the body.
+Design: docs/physics.md.
 
-The body that drives the spheres (a subclass) implements three stages: `drive(k)` places the spheres
-for substep k, `inverse_masses()` gives the listed ones their effective inverse masses W, and
-`after_solve(k)` takes the impulses the iterations gave them (rs_imp_sub). Per substep, each sphere
-near the mug is one contact of the solve: its normal impulse is shared between the mug's and the
-sphere's inverse masses (the mug's scaled by the give it showed, see rs_give), its friction anchored
-on the mug and Coulomb-clamped over the substep; a sphere in a static shape takes the whole
-correction; each particle is pushed out of the spheres with its reaction kept per sphere. All sums
-run in a fixed order (deterministic on the CPU).
+The body writes the spheres' centres (rs_pos) and their effective inverse masses (rs_w, for the
+spheres `broad_phase` listed) and reads back the impulses each substep gave them (rs_imp_sub) and
+where those will move them (rs_pending). Per substep, each sphere near the mug is one contact of the
+solve: its normal impulse is shared between the mug's and the sphere's inverse masses (the mug's
+scaled by the give it showed, see rs_give), its friction anchored on the mug and Coulomb-clamped over
+the substep; a sphere in a static shape takes the whole correction; each particle is pushed out of
+the spheres with its reaction kept per sphere. All sums run in a fixed order (deterministic on the CPU).
 """
 
 import numpy as np
@@ -22,12 +22,12 @@ from dexpour_ti.physics.world import World
 
 
 @ti.data_oriented
-class Coupler:
-    """`num_spheres` driven spheres per env in `world`; subclasses drive them (see the module doc)."""
+class SphereContacts:
+    """`num_spheres` spheres per env in `world`, placed by an outside body (see the module doc)."""
 
     def __init__(self, world: World, num_spheres: int, cfg: CouplerConfig | None = None) -> None:
         if num_spheres < 1:
-            raise ValueError(f"a coupler needs at least one sphere, got {num_spheres}")
+            raise ValueError(f"sphere contacts need at least one sphere, got {num_spheres}")
         self.world = world
         self.cfg = CouplerConfig() if cfg is None else cfg
         B, N = world.num_envs, world.capacity
@@ -78,45 +78,30 @@ class Coupler:
         self.rs_give.fill(1.0)
         self.set_friction(None, world.cfg.static_friction, world.cfg.dynamic_friction)
 
-    # ------------------------------------------------------------------ the body's stages
-    def drive(self, k: int) -> None:
-        """Place the spheres for substep k (rs_pos), from the impulses of substep k - 1 (rs_imp_sub)."""
-
-    def inverse_masses(self) -> None:
-        """The effective inverse mass rs_w of every sphere the broad phase listed (rs_listed); the solve
-        reads no other. Default: rs_w as set (constant)."""
-
-    def after_iteration(self) -> None:
-        """After each iteration: the body may correct rs_pending (where the impulses so far will move
-        each sphere; the contacts add W P per impulse, which misses the pushes on its other spheres)."""
-
-    def after_solve(self, k: int) -> None:
-        """After substep k's iterations, before the velocities: what the body does with the result."""
-
-    # ------------------------------------------------------------------ the control step
-    def step(self) -> None:
-        """Advance every env by ctrl_dt: the world's stages with the spheres' contacts between them."""
-        world = self.world
-        world.begin_step()
+    # ------------------------------------------------------------------ stages (called by the coupler's step)
+    def begin_step(self) -> None:
+        """Clear the step's records; an env whose mug was placed (World.set_mug_pose) drops its contacts."""
         self._kernel_begin_step()
-        for k in range(world.cfg.substeps):
-            world.predict(k)
-            self.drive(k)
-            self._kernel_begin_substep()  # clear the substep's records; broad phases
-            self.inverse_masses()
-            world.build_neighbours()
-            for _ in range(world.iterations):
-                dx = world.solve_liquid()
-                self._kernel_particle_pass(dx)  # dx, statics, spheres, mug: per particle
-                if world.has_mug:
-                    self._kernel_mug_contacts()
-                self._kernel_static_contacts()
-                self._kernel_mug_pass()  # impulses summed in order and applied; mug vs statics
-                self.after_iteration()
-            self.after_solve(k)
-            world.velocities()
-            self._kernel_end_substep()
-        world.end_step()
+
+    def broad_phase(self) -> None:
+        """After the body placed the spheres for this substep: clear the substep's records and list the
+        spheres within reach of the particles, the mug and the static shapes (rs_listed: those whose W
+        the solve reads)."""
+        self._kernel_begin_substep()
+
+    def iterate(self, dx) -> None:
+        """One iteration of the contacts, after the liquid's own constraint gave its correction dx:
+        per particle (dx, statics, spheres, mug), spheres vs the mug and vs the statics, then the
+        impulses on the mug summed and applied and the mug vs the statics."""
+        self._kernel_particle_pass(dx)
+        if self.world.has_mug:
+            self._kernel_mug_contacts()
+        self._kernel_static_contacts()
+        self._kernel_mug_pass()
+
+    def end_substep(self) -> None:
+        """The spheres' start of the next substep; a sliding contact's anchor moves with the slider."""
+        self._kernel_end_substep()
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
