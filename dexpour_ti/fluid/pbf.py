@@ -19,6 +19,7 @@ import math
 import numpy as np
 import taichi as ti
 
+from dexpour_ti.physics import sdf
 from dexpour_ti.physics.config import FluidParams
 
 
@@ -198,6 +199,78 @@ class PBFSolver:
             rho = (1 - f) * self.rho_table[k] + f * self.rho_table[k + 1]
             g = ((1 - f) * self.grad_table[k] + f * self.grad_table[k + 1]) * n
         return rho, g
+
+    @ti.kernel
+    def _kernel_boundary_density(self, world: ti.template()):
+        """The density and gradient that every wall of `world` within h adds at each fluid particle (the
+        mug's part kept apart: its reaction goes to the mug). Flat walls: the floor, the stand, a box's
+        sides, the mug's cavity (inner wall and bottom, for a particle inside it) or its solid, the
+        bowl's likewise."""
+        r_in, r_out, height, bottom = world.mug_dims
+        for i_env, i_p in ti.ndrange(world.num_envs, world.capacity):
+            if i_p < world.num_active[i_env]:
+                xi = world.x[i_env, i_p]
+                rho = 0.0
+                grad = ti.Vector.zero(float, 3)
+                grad_mug = ti.Vector.zero(float, 3)
+                # the stand and the bowl only within reach of their axis (farther, both walls add 0)
+                a = xi - world.bowl_pos[i_env]
+                near_bowl = a[0] * a[0] + a[1] * a[1] < (world.bowl_reach + self.h) ** 2
+                d, n = world.static_sdf(i_env, xi, 0)  # floor
+                r_, g_ = self.wall(d, n)
+                rho += r_
+                grad += g_
+                if near_bowl:  # stand
+                    d, n = world.static_sdf(i_env, xi, 1)
+                    r_, g_ = self.wall(d, n)
+                    rho += r_
+                    grad += g_
+                if ti.static(world.has_box):
+                    if xi[2] < world.box_height and world.in_box_footprint(world.x_prev[i_env, i_p]):
+                        for ax in ti.static(range(2)):
+                            e = ti.Vector([1.0 if ax == 0 else 0.0, 1.0 if ax == 1 else 0.0, 0.0])
+                            r1, g1 = self.wall(xi[ax] - world.box_lo[ax], e)
+                            r2, g2 = self.wall(world.box_hi[ax] - xi[ax], -e)
+                            rho += r1 + r2
+                            grad += g1 + g2
+                if ti.static(world.has_mug):
+                    rot = world.mug_rot(i_env)
+                    local = world.to_mug(i_env, xi, rot)
+                    if world.side_mug[i_env, i_p] == 1 and local[2] < height:
+                        rho_l, e = sdf.radial(local)
+                        r1, g1 = self.wall(r_in - rho_l, rot @ (-e))
+                        r2, g2 = self.wall(local[2] - bottom, rot @ ti.Vector([0.0, 0.0, 1.0]))
+                        rho += r1 + r2
+                        grad_mug += g1 + g2
+                    else:
+                        d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
+                        r1, g1 = self.wall(d, rot @ n)
+                        rho += r1
+                        grad_mug += g1
+                    grad += grad_mug
+                    self.boundary_grad_mug[i_env, i_p] = grad_mug
+                if ti.static(world.has_bowl):
+                    if near_bowl:
+                        b_in, b_out, b_h, b_t, b_z, b_sr = world.bowl_dims
+                        q = xi - world.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+                        if world.side_bowl[i_env, i_p] == 1 and q[2] < b_h:
+                            rho_l, e = sdf.radial(q)
+                            r1, g1 = self.wall(b_in - rho_l, -e)
+                            r2, g2 = self.wall(q[2] - b_t, ti.Vector([0.0, 0.0, 1.0]))
+                            rho += r1 + r2
+                            grad += g1 + g2
+                        else:
+                            d, n = world.static_sdf(i_env, xi, 2)
+                            r1, g1 = self.wall(d, n)
+                            rho += r1
+                            grad += g1
+                self.boundary_rho[i_env, i_p] = rho
+                self.boundary_grad[i_env, i_p] = grad
+
+    def boundary_density(self, world) -> None:
+        """The walls' share of every particle's density and its gradient, from `world`'s shapes (its
+        static SDFs and the mug at its current pose); once per iteration, before `solve_density`."""
+        self._kernel_boundary_density(world)
 
     def solve_density(self, x, num_active, grid, *, apply: bool = True) -> None:
         """One Jacobi iteration of the density constraint on positions x (in place; with apply=False

@@ -32,7 +32,7 @@ def _box2(px, pz, cx, cz, ex, ez):
 
 
 @ti.func
-def _radial(p):
+def radial(p):
     rho = ti.sqrt(p[0] * p[0] + p[1] * p[1])
     e = ti.Vector([1.0, 0.0, 0.0])
     if rho > 1e-9:
@@ -43,7 +43,7 @@ def _radial(p):
 @ti.func
 def cup_sdf(p, inner_radius, outer_radius, height, bottom):
     """Solid cup (open top) with its outer bottom centre at the origin, axis +z. p in the cup frame."""
-    rho, e = _radial(p)
+    rho, e = radial(p)
     da, ga_r, ga_z = _box2(rho, p[2], 0.5 * (inner_radius + outer_radius), 0.5 * height,
                            0.5 * (outer_radius - inner_radius), 0.5 * height)
     db, gb_r, gb_z = _box2(rho, p[2], 0.0, 0.5 * bottom, outer_radius, 0.5 * bottom)
@@ -56,7 +56,7 @@ def cup_sdf(p, inner_radius, outer_radius, height, bottom):
 @ti.func
 def cup_is_inside(p, inner_radius, outer_radius, height, bottom):
     """Is p (cup frame) on the cavity side of the wall and bottom, below the rim? (side memory)."""
-    rho, e = _radial(p)
+    rho, e = radial(p)
     return rho < 0.5 * (inner_radius + outer_radius) and p[2] > 0.5 * bottom and p[2] < height
 
 
@@ -69,7 +69,7 @@ def cup_cavity_sdf(p, inner_radius, outer_radius, height, bottom):
     """
     d, n = cup_sdf(p, inner_radius, outer_radius, height, bottom)
     if p[2] < height:
-        rho, e = _radial(p)
+        rho, e = radial(p)
         d_wall = inner_radius - rho
         d_bot = p[2] - bottom
         if d_wall < d_bot:
@@ -82,7 +82,7 @@ def cup_cavity_sdf(p, inner_radius, outer_radius, height, bottom):
 @ti.func
 def cylinder_sdf(p, radius, height):
     """Solid cylinder from z = 0 to z = height, axis +z through the origin."""
-    rho, e = _radial(p)
+    rho, e = radial(p)
     d, gr, gz = _box2(rho, p[2], 0.0, 0.5 * height, radius, 0.5 * height)
     return d, gr * e + ti.Vector([0.0, 0.0, gz])
 

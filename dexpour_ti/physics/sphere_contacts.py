@@ -25,6 +25,12 @@ from dexpour_ti.physics.world import World
 class SphereContacts:
     """`num_spheres` spheres per env in `world`, placed by an outside body (see the module doc)."""
 
+    STATE = ("rs_pos", "rs_pos_prev", "rs_imp", "rs_imp_sub", "rs_mug_normal_imp", "rs_anchor", "rs_anchored",
+             "rs_anchor_next", "rs_give", "friction_capped", "depen_capped")
+    """Carried from one control step to the next (physics/state.py)."""
+    PARAMS = ("rs_radius", "rs_w", "rs_mu")
+    """Set by the body or per env: radii, effective inverse masses, friction."""
+
     def __init__(self, world: World, num_spheres: int, cfg: CouplerConfig | None = None) -> None:
         if num_spheres < 1:
             raise ValueError(f"sphere contacts need at least one sphere, got {num_spheres}")
@@ -212,17 +218,17 @@ class SphereContacts:
             rs = self.rs_radius[i_env, i_s]
             touching = False
             if ti.static(self.world.has_mug) and rs > 0:
-                rot = self.world._mug_rot(i_env)
+                rot = self.world.mug_rot(i_env)
                 ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
-                d, n = sdf.cup_sdf(self.world._to_mug(i_env, ps, rot), r_in, r_out, height, bottom)
+                d, n = sdf.cup_sdf(self.world.to_mug(i_env, ps, rot), r_in, r_out, height, bottom)
                 # an anchor outlives a contact the last correction just resolved (d a hair above rs)
                 touching = d < rs + self.cfg.friction_anchor_margin
                 if d < rs:
                     nw = rot @ n
                     pc = ps - d * nw
                     arm = pc - self.world.mug_com[i_env]
-                    inv_i = self.world._mug_inv_inertia_world(rot)
-                    w_m = self.world._mug_w(i_env, arm, nw, inv_i)
+                    inv_i = self.world.mug_inv_inertia_world(rot)
+                    w_m = self.world.mug_w(i_env, arm, nw, inv_i)
                     # shock propagation: a mug held by the floor (or the stand, the bowl) cannot give way
                     # into it. Pushed along -n against a support of normal n_f, within the support's
                     # friction cone (tan < mu) it is pinned (w = 0); beyond, it slides as a body on a
@@ -247,7 +253,7 @@ class SphereContacts:
                     if w_s > 0 and c_f > 0:
                         w_m *= self.rs_give[i_env, i_s]
                     if w_m + w_s > 0:
-                        dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self.world._mug_point_prev(i_env, pc, rot))
+                        dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self.world.mug_point_prev(i_env, pc, rot))
                         # the overlap the approach made this substep, and at most max_depenetration_speed
                         # * h more per iteration: a deep overlap (a finger at its stop) resolves over
                         # substeps without launching the mug, a fast link pushes the mug, never through it
@@ -268,7 +274,7 @@ class SphereContacts:
                         imp_t = ti.Vector.zero(float, 3)  # tangential impulse on the sphere, this iteration
                         rest = ti.Vector.zero(float, 3)  # the slip the contact keeps (sliding)
                         tdir = dpt / ti.max(t, 1e-12)
-                        w_t = self.world._mug_w(i_env, arm, tdir, inv_i) + tdir.dot(self.rs_w[i_env, i_s] @ tdir)
+                        w_t = self.world.mug_w(i_env, arm, tdir, inv_i) + tdir.dot(self.rs_w[i_env, i_s] @ tdir)
                         if t > 1e-12 and w_t > 0:
                             # the substep's tangential impulse if this iteration cancelled the slip
                             # (through the tangential effective mass), clamped to the Coulomb cone of the

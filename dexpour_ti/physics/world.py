@@ -18,7 +18,7 @@ import taichi as ti
 
 from dexpour_ti.fluid.pbf import PBFSolver
 from dexpour_ti.fluid.proxy_spheres import ProxySphereSolver, positional_friction
-from dexpour_ti.physics import math3d, sdf
+from dexpour_ti.physics import math3d, sdf, state
 from dexpour_ti.physics.config import Liquid, WorldConfig
 from dexpour_ti.physics.grid import NeighbourGrid
 
@@ -29,6 +29,13 @@ vec4 = ti.types.vector(4, float)
 @ti.data_oriented
 class World:
     """`num_envs` independent worlds in one set of fields. Build with dexpour_ti.physics.scene."""
+
+    STATE = ("x", "x_prev", "v", "num_active", "side_mug", "side_bowl", "mug_com", "mug_com_prev", "mug_quat",
+             "mug_quat_prev", "mug_vel", "mug_omega", "mug_kinematic", "mug_placed", "kin_com", "kin_quat",
+             "mug_support", "mug_static_force", "blown_up", "time")
+    """Carried from one control step to the next (physics/state.py)."""
+    PARAMS = ("particle_mass", "floor_normal", "bowl_pos")
+    """Per-env parameters a reset may set."""
 
     def __init__(self, cfg: WorldConfig) -> None:
         self.cfg = cfg
@@ -123,17 +130,17 @@ class World:
 
     # ================================================================== helpers (ti.func)
     @ti.func
-    def _mug_rot(self, i_env):
+    def mug_rot(self, i_env):
         return math3d.quat_to_mat(self.mug_quat[i_env])
 
     @ti.func
-    def _mug_inv_inertia_world(self, rot):
+    def mug_inv_inertia_world(self, rot):
         d = ti.Matrix([[self.mug_inv_inertia[0], 0.0, 0.0], [0.0, self.mug_inv_inertia[1], 0.0],
                        [0.0, 0.0, self.mug_inv_inertia[2]]])
         return rot @ d @ rot.transpose()
 
     @ti.func
-    def _mug_w(self, i_env, r, n, inv_i):
+    def mug_w(self, i_env, r, n, inv_i):
         """Generalised inverse mass of the mug at arm r along n (Müller et al. 2020, Eq. 2); 0 if kinematic."""
         w = 0.0
         if self.mug_kinematic[i_env] == 0:
@@ -142,17 +149,17 @@ class World:
         return w
 
     @ti.func
-    def _to_mug(self, i_env, p, rot):
+    def to_mug(self, i_env, p, rot):
         """World point -> mug frame (origin at the outer bottom centre)."""
         return rot.transpose() @ (p - self.mug_com[i_env]) + ti.Vector([0.0, 0.0, self.mug_com_height])
 
     @ti.func
     def to_mug_frame(self, i_env, p):
         """World point -> the mug's frame at its current pose."""
-        return self._to_mug(i_env, p, self._mug_rot(i_env))
+        return self.to_mug(i_env, p, self.mug_rot(i_env))
 
     @ti.func
-    def _mug_point_prev(self, i_env, p, rot):
+    def mug_point_prev(self, i_env, p, rot):
         """Where the material point of the mug now at world p was at the start of the substep."""
         rot_prev = math3d.quat_to_mat(self.mug_quat_prev[i_env])
         return self.mug_com_prev[i_env] + rot_prev @ (rot.transpose() @ (p - self.mug_com[i_env]))
@@ -167,12 +174,12 @@ class World:
     def mug_distance(self, i_env, p):
         """Signed distance [m] of world point p to env i_env's mug solid and the outward normal (world frame)."""
         r_in, r_out, height, bottom = self.mug_dims
-        rot = self._mug_rot(i_env)
-        d, n = sdf.cup_sdf(self._to_mug(i_env, p, rot), r_in, r_out, height, bottom)
+        rot = self.mug_rot(i_env)
+        d, n = sdf.cup_sdf(self.to_mug(i_env, p, rot), r_in, r_out, height, bottom)
         return d, rot @ n
 
     @ti.func
-    def _in_box_footprint(self, p):
+    def in_box_footprint(self, p):
         """The box walls act on particles that were inside its footprint (they have no outside)."""
         return self.box_lo[0] < p[0] < self.box_hi[0] and self.box_lo[1] < p[1] < self.box_hi[1]
 
@@ -213,9 +220,9 @@ class World:
             if i_p < self.num_active[i_env] and self.blown_up[i_env] == 0:
                 xi = self.x[i_env, i_p]
                 if ti.static(self.has_mug):
-                    rot = self._mug_rot(i_env)
+                    rot = self.mug_rot(i_env)
                     self.side_mug[i_env, i_p] = ti.cast(
-                        sdf.cup_is_inside(self._to_mug(i_env, xi, rot), r_in, r_out, height, bottom), ti.i8)
+                        sdf.cup_is_inside(self.to_mug(i_env, xi, rot), r_in, r_out, height, bottom), ti.i8)
                 if ti.static(self.has_bowl):
                     b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
                     q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
@@ -238,8 +245,8 @@ class World:
                         self.mug_quat[i_env] = math3d.quat_slerp(self.kin_quat[i_env, 0], self.kin_quat[i_env, 1], alpha)
                     else:
                         self.mug_vel[i_env] += h * g
-                        rot = self._mug_rot(i_env)
-                        inv_i = self._mug_inv_inertia_world(rot)
+                        rot = self.mug_rot(i_env)
+                        inv_i = self.mug_inv_inertia_world(rot)
                         inertia = inv_i.inverse()
                         w = self.mug_omega[i_env]
                         w += h * (inv_i @ (-w.cross(inertia @ w)))  # gyroscopic term
@@ -273,77 +280,13 @@ class World:
                 self.x[i_env, i_p] = xi
         if ti.static(self.has_box):
             xi = self.x[i_env, i_p]
-            if xi[2] < self.box_height and self._in_box_footprint(self.x_prev[i_env, i_p]):
+            if xi[2] < self.box_height and self.in_box_footprint(self.x_prev[i_env, i_p]):
                 d, n = sdf.box_interior_sdf(xi, ti.Vector(self.box_lo), ti.Vector(self.box_hi))
                 if d < r:
                     xi += (r - d) * n
                     dp = xi - self.x_prev[i_env, i_p]
                     xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
                     self.x[i_env, i_p] = xi
-
-    @ti.kernel
-    def _kernel_boundary_density(self):
-        """For PBF: the density and gradient that every wall within h adds at each fluid particle."""
-        r_in, r_out, height, bottom = self.mug_dims
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < self.num_active[i_env]:
-                xi = self.x[i_env, i_p]
-                rho = 0.0
-                grad = ti.Vector.zero(float, 3)
-                grad_mug = ti.Vector.zero(float, 3)
-                # the stand and the bowl only within reach of their axis (farther, both walls add 0)
-                a = xi - self.bowl_pos[i_env]
-                near_bowl = a[0] * a[0] + a[1] * a[1] < (self.bowl_reach + self.pbf.h) ** 2
-                d, n = self.static_sdf(i_env, xi, 0)  # floor
-                r_, g_ = self.pbf.wall(d, n)
-                rho += r_
-                grad += g_
-                if near_bowl:  # stand
-                    d, n = self.static_sdf(i_env, xi, 1)
-                    r_, g_ = self.pbf.wall(d, n)
-                    rho += r_
-                    grad += g_
-                if ti.static(self.has_box):
-                    if xi[2] < self.box_height and self._in_box_footprint(self.x_prev[i_env, i_p]):
-                        for ax in ti.static(range(2)):
-                            e = ti.Vector([1.0 if ax == 0 else 0.0, 1.0 if ax == 1 else 0.0, 0.0])
-                            r1, g1 = self.pbf.wall(xi[ax] - self.box_lo[ax], e)
-                            r2, g2 = self.pbf.wall(self.box_hi[ax] - xi[ax], -e)
-                            rho += r1 + r2
-                            grad += g1 + g2
-                if ti.static(self.has_mug):
-                    rot = self._mug_rot(i_env)
-                    local = self._to_mug(i_env, xi, rot)
-                    if self.side_mug[i_env, i_p] == 1 and local[2] < height:
-                        rho_l, e = sdf._radial(local)
-                        r1, g1 = self.pbf.wall(r_in - rho_l, rot @ (-e))
-                        r2, g2 = self.pbf.wall(local[2] - bottom, rot @ ti.Vector([0.0, 0.0, 1.0]))
-                        rho += r1 + r2
-                        grad_mug += g1 + g2
-                    else:
-                        d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
-                        r1, g1 = self.pbf.wall(d, rot @ n)
-                        rho += r1
-                        grad_mug += g1
-                    grad += grad_mug
-                    self.pbf.boundary_grad_mug[i_env, i_p] = grad_mug
-                if ti.static(self.has_bowl):
-                    if near_bowl:
-                        b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
-                        q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
-                        if self.side_bowl[i_env, i_p] == 1 and q[2] < b_h:
-                            rho_l, e = sdf._radial(q)
-                            r1, g1 = self.pbf.wall(b_in - rho_l, -e)
-                            r2, g2 = self.pbf.wall(q[2] - b_t, ti.Vector([0.0, 0.0, 1.0]))
-                            rho += r1 + r2
-                            grad += g1 + g2
-                        else:
-                            d, n = self.static_sdf(i_env, xi, 2)
-                            r1, g1 = self.pbf.wall(d, n)
-                            rho += r1
-                            grad += g1
-                self.pbf.boundary_rho[i_env, i_p] = rho
-                self.pbf.boundary_grad[i_env, i_p] = grad
 
     @ti.func
     def func_particle_mug(self, i_env, i_p):
@@ -352,12 +295,12 @@ class World:
         r_in, r_out, height, bottom = self.mug_dims
         lin = ti.Vector.zero(float, 3)
         ang = ti.Vector.zero(float, 3)
-        rot = self._mug_rot(i_env)
+        rot = self.mug_rot(i_env)
         xi = self.x[i_env, i_p]
         if ti.static(self.fluid_mode):  # reaction of the mug walls' share of the PBF pressure
             lin = -self.particle_mass[i_env] * self.pbf.dx_mug[i_env, i_p]
             ang = (xi - self.mug_com[i_env]).cross(lin)
-        local = self._to_mug(i_env, xi, rot)
+        local = self.to_mug(i_env, xi, rot)
         d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
         if self.side_mug[i_env, i_p] == 1:
             d, n = sdf.cup_cavity_sdf(local, r_in, r_out, height, bottom)
@@ -365,11 +308,11 @@ class World:
             nw = rot @ n
             pc = xi - d * nw
             arm = pc - self.mug_com[i_env]
-            inv_i = self._mug_inv_inertia_world(rot)
+            inv_i = self.mug_inv_inertia_world(rot)
             w_p = 1.0 / self.particle_mass[i_env]
-            w_m = self._mug_w(i_env, arm, nw, inv_i)
+            w_m = self.mug_w(i_env, arm, nw, inv_i)
             dlam = (r - d) / (w_p + w_m)
-            dp = (xi - self.x_prev[i_env, i_p]) - (pc - self._mug_point_prev(i_env, pc, rot))
+            dp = (xi - self.x_prev[i_env, i_p]) - (pc - self.mug_point_prev(i_env, pc, rot))
             corr = positional_friction(dp, nw, r - d, self.mu_p_s, self.mu_p_k)
             imp = dlam * nw + corr / (w_p + w_m)
             self.x[i_env, i_p] = xi + w_p * imp
@@ -401,7 +344,7 @@ class World:
     @ti.func
     def func_apply_mug_impulse(self, i_env, lin, ang):
         """Apply a summed impulse (P, sum r x P) to the mug at its current orientation."""
-        inv_i = self._mug_inv_inertia_world(self._mug_rot(i_env))
+        inv_i = self.mug_inv_inertia_world(self.mug_rot(i_env))
         self._apply_mug_impulse(i_env, lin, ang, inv_i)
 
     @ti.func
@@ -422,8 +365,8 @@ class World:
                 lin = ti.Vector.zero(float, 3)
                 ang = ti.Vector.zero(float, 3)
                 count = 0
-                rot = self._mug_rot(i_env)
-                inv_i = self._mug_inv_inertia_world(rot)
+                rot = self.mug_rot(i_env)
+                inv_i = self.mug_inv_inertia_world(rot)
                 # broad phase: the shape's distance from the COM bounds every rim point's (exact SDFs)
                 d_com, _ = self.static_sdf(i_env, self.mug_com[i_env], which)
                 num_points = self.num_mug_points if d_com < self.mug_bound else 0
@@ -432,7 +375,7 @@ class World:
                     p = self.mug_com[i_env] + arm
                     d, n = self.static_sdf(i_env, p, which)
                     if d < 0:
-                        dl = -d / self._mug_w(i_env, arm, n, inv_i)
+                        dl = -d / self.mug_w(i_env, arm, n, inv_i)
                         lin += dl * n
                         ang += arm.cross(dl * n)
                         lam += dl
@@ -446,17 +389,17 @@ class World:
                     self._apply_mug_impulse(i_env, lin / count, ang / count, inv_i)
                     self.mug_static_imp[i_env] += lin / count
                 if lam > 0:
-                    rot = self._mug_rot(i_env)
-                    inv_i = self._mug_inv_inertia_world(rot)
+                    rot = self.mug_rot(i_env)
+                    inv_i = self.mug_inv_inertia_world(rot)
                     c = centroid / lam_sum
                     n = n_sum.normalized()
-                    dp = c - self._mug_point_prev(i_env, c, rot)
+                    dp = c - self.mug_point_prev(i_env, c, rot)
                     dpt = dp - dp.dot(n) * n
                     t = dpt.norm()
                     if t > 1e-12:
                         tdir = dpt / t
                         arm = c - self.mug_com[i_env]
-                        need = t / self._mug_w(i_env, arm, tdir, inv_i)  # impulse that cancels the slip
+                        need = t / self.mug_w(i_env, arm, tdir, inv_i)  # impulse that cancels the slip
                         mag = need if need <= mu_s * lam else ti.min(mu_k * lam, need)
                         imp = -mag * tdir
                         self._apply_mug_impulse(i_env, imp, arm.cross(imp), inv_i)
@@ -540,7 +483,7 @@ class World:
         """Stage: the liquid's own constraint (PBF density with the walls' share, or proxy contacts),
         Jacobi; returns the correction field dx, applied by the particle pass."""
         if self.fluid_mode:
-            self._kernel_boundary_density()
+            self.pbf.boundary_density(self)
             self.pbf.solve_density(self.x, self.num_active, self.grid, apply=False)
             return self.pbf.dx
         self.proxy.solve_contacts(self.x, self.x_prev, self.num_active, self.grid, apply=False)
@@ -571,6 +514,14 @@ class World:
         self.end_step()
 
     # ================================================================== state in / out
+    def snapshot(self) -> dict:
+        """The world's state and per-env parameters, copied out (physics/state.py)."""
+        return state.snapshot(self)
+
+    def restore(self, snap: dict) -> None:
+        """Write back a `snapshot()` of this world: it continues exactly as it did from there."""
+        state.restore(self, snap)
+
     def _init_state(self) -> None:
         B = self.num_envs
         self.mug_quat.from_numpy(np.tile(np.array([1.0, 0, 0, 0], np.float32), (B, 1)))

@@ -25,6 +25,7 @@ back on the fingers and the arm; nothing attaches the mug to the hand.
 import numpy as np
 import taichi as ti
 
+from dexpour_ti.physics import state
 from dexpour_ti.physics.config import CouplerConfig
 from dexpour_ti.physics.sphere_contacts import SphereContacts
 from dexpour_ti.physics.world import World
@@ -44,6 +45,11 @@ STOP_LOCK = 1.0e6
 class RobotInWorld:
     """A `World` with the Franka + Allegro articulation coupled to it (one robot per env) through the
     collision spheres' contacts (`contacts`)."""
+
+    STATE = ("push_dir", "limit_clamps", "tau_contact", "tau_drive")
+    """Carried from one control step to the next (physics/state.py), besides the world's, the
+    contacts' and the articulation's."""
+    PARAMS = ()
 
     def __init__(self, world: World, model: RobotModel, *, gravity_compensation: bool = True,
                  cfg: CouplerConfig | None = None) -> None:
@@ -351,6 +357,20 @@ class RobotInWorld:
         self.dyn.step(self.h, forward=False)
         self.kin._kernel_forward()
         self._kernel_sphere_positions()
+
+    def snapshot(self) -> dict[str, dict]:
+        """The whole scene's state (world, contacts, articulation, coupler), copied out."""
+        return {"world": self.world.snapshot(), "contacts": state.snapshot(self.contacts),
+                "articulation": state.snapshot(self.dyn), "coupler": state.snapshot(self)}
+
+    def restore(self, snap: dict[str, dict]) -> None:
+        """Write back a `snapshot()` of this scene: it continues exactly as it did from there."""
+        self.world.restore(snap["world"])
+        state.restore(self.contacts, snap["contacts"])
+        state.restore(self.dyn, snap["articulation"])
+        state.restore(self, snap["coupler"])
+        self.kin._kernel_forward()
+        self.dyn._kernel_crba()
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.dyn.state()

@@ -54,6 +54,11 @@ def cholesky_solve(A: ti.template(), i_env, b: ti.template(), x: ti.template(), 
 class ArticulationDynamics:
     """M(q), b(q, qd) and PD-driven forward dynamics of `num_envs` robots (fields [num_envs, ...], f64)."""
 
+    STATE = ("q", "qd", "target", "tau_ff", "applied")
+    """Carried from one control step to the next (physics/state.py); the fields without an env axis
+    are the model, the rest is recomputed within a step."""
+    PARAMS = ()
+
     def __init__(self, model: RobotModel, num_envs: int, *, gravity=GRAVITY) -> None:
         self.model = model
         self.num_envs = B = num_envs
