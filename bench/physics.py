@@ -109,18 +109,19 @@ def main(argv: list[str] | None = None) -> None:
     compile_s = time.perf_counter() - t0
     if args.profile:
         ti.profiler.clear_kernel_profiler_info()
-    clamps = capped = caps = 0
+    clamps: dict[str, int] = {}
     depth_mug = np.full(args.num_envs, -np.inf)
     depth_floor = np.full(args.num_envs, -np.inf)
     t0 = time.perf_counter()
     for k in range(1, steps):
         advance(k)
-        if sc is not None and (k % 10 == 0 or k == steps - 1):  # the checks' own time is not excluded
+        if k % 10 == 0 or k == steps - 1:  # the checks' own time is not excluded
+            step_clamps = world.clamp_counts() if sc is None else sc.robot.clamp_counts()
+            for name, count in step_clamps.items():
+                clamps[name] = clamps.get(name, 0) + int(count.sum())
+        if sc is not None and (k % 10 == 0 or k == steps - 1):
             from dexpour_ti.robot.stress import sphere_depths
 
-            clamps += int(sc.robot.limit_clamp_count().sum())
-            capped += int(sc.robot.contacts.depenetration_cap_count().sum())
-            caps += int(sc.robot.contacts.friction_cap_count().sum())
             floor, mug = sphere_depths(sc.robot)
             depth_floor, depth_mug = np.maximum(depth_floor, floor.max(axis=1)), np.maximum(depth_mug, mug.max(axis=1))
     ti.sync()
@@ -146,13 +147,11 @@ def main(argv: list[str] | None = None) -> None:
         "spilled_fraction": round(float(np.mean(counts["spilled"] / total)), 4),
         "compile_seconds": round(compile_s, 2),
         "blown_up_envs": int(world.blown_up_envs().sum()),
+        **{f"{name}_sampled": count for name, count in clamps.items()},  # summed at every 10th step
     }
     if args.scene == "robot":
         out["dof"] = 23
         out["kernel_launches_per_step"] = launches
-        out["limit_clamps_sampled"] = clamps  # at every 10th step
-        out["depenetration_caps_sampled"] = capped
-        out["friction_caps_sampled"] = caps
         for name, d in (("mug", depth_mug), ("floor", depth_floor)):
             out[f"depth_{name}_mm_p99"] = round(float(np.percentile(d, 99)) * 1e3, 3)
             out[f"depth_{name}_mm_max"] = round(float(d.max()) * 1e3, 3)

@@ -8,10 +8,11 @@ Prints one JSON object: num_envs, steps, seed, liquid, particles, worst_floor_mm
 envs_over_2mm (envs that had a sphere deeper than 2 mm in the floor or the mug at a check), nan,
 blown_up_envs (flagged by the world's health check), left_world_envs (of those, the envs whose
 mug or liquid left the world's extent with a finite state: knocked away, not blown up), wall_seconds,
-env_steps_per_s, and the coupling's counted limits, summed over envs
-and steps: limit_clamps (joints a contact pushed onto a stop), depenetration_caps (contact-iterations
-whose overlap was deeper than one iteration may resolve) and friction_caps (robot-mug
-contact-iterations that met the Coulomb cone). Nothing projects a sphere out of the mug or the floor:
+env_steps_per_s, and every counted clamp (RobotInWorld.clamp_counts), summed over envs and steps:
+joint_limit_clamps (joints a contact pushed onto a stop), depenetration_caps (contact-iterations
+whose overlap was deeper than one iteration may resolve), friction_cone_clamps (robot-mug
+contact-iterations that met the Coulomb cone), speed_capped_particles, pbf_capped_corrections and
+neighbour_overflow (the world's). Nothing projects a sphere out of the mug or the floor:
 the depths are what the contact impulses left.
 """
 
@@ -44,16 +45,15 @@ def main(argv: list[str] | None = None) -> None:
     from dexpour_ti.robot.stress import random_target_scene, sphere_depths
 
     sc = random_target_scene(args.num_envs, args.liquid, args.particles, seed=args.seed)
-    clamps = capped = caps = 0
+    clamps: dict[str, int] = {}
     worst_floor = worst_mug = -np.inf
     over = np.zeros(args.num_envs, bool)
     nan = False
     t0 = time.perf_counter()
     for k in tqdm(range(args.steps), desc="random targets", unit="step", mininterval=5.0):
         sc.advance(k)
-        clamps += int(sc.robot.limit_clamp_count().sum())
-        capped += int(sc.robot.contacts.depenetration_cap_count().sum())
-        caps += int(sc.robot.contacts.friction_cap_count().sum())
+        for name, count in sc.robot.clamp_counts().items():
+            clamps[name] = clamps.get(name, 0) + int(count.sum())
         if k % args.check_every == 0 or k == args.steps - 1:
             q, qd = sc.robot.state()
             nan |= not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> None:
         "worst_mug_mm": round(worst_mug * 1e3, 3), "envs_over_2mm": int(over.sum()), "nan": bool(nan),
         "blown_up_envs": int(sc.world.blown_up_envs().sum()), "left_world_envs": int(left.sum()), "wall_seconds": round(wall, 1),
         "env_steps_per_s": round(args.num_envs * args.steps / wall, 1),
-        "limit_clamps": clamps, "depenetration_caps": capped, "friction_caps": caps,
+        **clamps,
     }, args.json)
 
 

@@ -25,10 +25,11 @@ if str(ROOT) not in sys.path:  # `python train/eval.py` from anywhere
     sys.path.insert(0, str(ROOT))
 
 from dexpour_ti import cli  # noqa: E402
+from dexpour_ti.task.clamps import CLAMP_COUNTS  # noqa: E402
 from train.device import DEVICES, device_or_usage_error  # noqa: E402
 
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc",
-           "episode_length", "joint_limit_clamps", "depenetration_caps", "friction_cone_clamps")
+           "episode_length", *CLAMP_COUNTS)
 
 
 def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int, seed: int,

@@ -31,14 +31,16 @@ from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
 from train.curriculum import ADVANCE_RULES, AdvanceRule, CurriculumSchedule  # noqa: E402
 from dexpour_ti import cli  # noqa: E402
+from dexpour_ti.task.clamps import CLAMP_COUNTS  # noqa: E402
 from train.device import DEVICES, resolve_device  # noqa: E402
 from dexpour_ti.provenance import provenance  # noqa: E402
 from train.presets import PRESETS, PPOSettings, TrainPreset, preset as get_preset  # noqa: E402
 
 EPISODE_KEYS = ("episode_return", "episode_length", "transfer_efficiency", "spilled_fraction", "align_success",
                 "grasp_success", "rmse_cup_acc", "max_cup_height", "success", "gate_lambda", "gate_mu", "gate_v",
-                "gate_rho", "blown", "fallen", "left")
-"""Per iteration, the mean over the episodes that ended (for flags: the rate), in progress.csv and TensorBoard."""
+                "gate_rho", "blown", "fallen", "left", *CLAMP_COUNTS)
+"""Per iteration, the mean over the episodes that ended (for flags: the rate; for the clamp counts: the
+episode's sum), in progress.csv and TensorBoard."""
 TRAIN_KEYS = {"kl": "train/approx_kl", "clip_fraction": "train/clip_fraction", "value_loss": "train/value_loss",
               "policy_loss": "train/policy_gradient_loss", "entropy_loss": "train/entropy_loss", "std": "train/std",
               "explained_variance": "train/explained_variance"}
@@ -70,14 +72,15 @@ def task_config_dict(cfg) -> dict:
 
 def build_task_config(args, p: TrainPreset):
     from dexpour_ti.physics.config import Liquid
-    from dexpour_ti.task.config import TaskConfig, ablation
+    from dexpour_ti.task.config import Gates, TaskConfig, ablation
 
     liquid = {"proxy": Liquid.PROXY, "fluid": Liquid.FLUID}.get(args.liquid)
     if liquid is None:
         raise ValueError(f"unknown liquid {args.liquid!r}: use proxy or fluid")
     base = TaskConfig(num_envs=args.num_envs or p.num_envs, liquid=liquid, fill=args.fill, seed=args.seed,
                       **OBSERVATIONS[args.obs], curriculum=p.curriculum(),
-                      episode_seconds=args.episode_seconds)
+                      episode_seconds=args.episode_seconds, action_mode=getattr(args, "action_mode", "joint"),
+                      gates=Gates(grasp_shaping=getattr(args, "grasp_shaping", "mu")))
     return ablation(args.ablation, base)
 
 
@@ -280,6 +283,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--obs", default=None, choices=sorted(OBSERVATIONS),
                    help="paper: the paper's 104 values; bc: without the previous action, with the joint "
                         "targets and the elapsed time (default: bc with --demos, else paper)")
+    p.add_argument("--action-mode", default="joint", choices=("joint", "palm"),
+                   help="joint: relative targets for the 23 joints (the paper); palm: 6 palm pose deltas solved "
+                        "to the arm by IK + 16 finger targets (task space; not in the paper)")
+    p.add_argument("--grasp-shaping", default="mu", choices=("mu", "lambda"),
+                   help="the gate of the grasp's shaping terms (hand and fingertip distances, link contacts): "
+                        "mu, the paper's (all four fingers on the mug), or lambda (the hand near the mug: a "
+                        "dense path from the approach to the grasp; not in the paper)")
     p.add_argument("--curriculum-by", default="iterations", choices=ADVANCE_RULES,
                    help="when a curriculum stage ends: at its iteration (the paper's schedule, scaled by the "
                         "preset), at the samples that iteration means at the preset's env count, or when its "
@@ -303,6 +313,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     a = cli.parse(p, argv)
     if a.curriculum_rate > 1.0:
         p.error(f"--curriculum-rate is a fraction in (0, 1], got {a.curriculum_rate}")
+    if a.demos > 0 and a.action_mode != "joint":
+        p.error("--demos clones the scripted expert, whose actions are joint targets: use --action-mode joint")
     if a.obs is None:
         a.obs = "bc" if a.demos > 0 else "paper"
     if a.random_start is None:

@@ -139,6 +139,7 @@ class PBFSolver:
         self.density = ti.field(float, shape=(num_envs, self.capacity))
         self.dx = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
         self.dv = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
+        self.capped = ti.field(ti.i32, shape=num_envs)  # corrections capped at max_step (cleared by the world)
 
     @ti.kernel
     def _kernel_lambda(self, x: ti.template(), num_active: ti.template(), grid: ti.template()):
@@ -179,6 +180,7 @@ class PBFSolver:
                 scale = 1.0
                 if n > self.max_step:
                     scale = self.max_step / n
+                    self.capped[i_env] += 1
                 self.dx[i_env, i_p] = scale * d
                 # the mug's share: the world hands the reaction of this push to the mug (two-way)
                 self.dx_mug[i_env, i_p] = scale * li * self.boundary_grad_mug[i_env, i_p]

@@ -110,8 +110,10 @@ class World:
             self.box_height = cfg.box.height
         else:
             self.box_lo, self.box_hi, self.box_height = (0.0, 0.0), (0.0, 0.0), 0.0
-        # health
+        # health, and the clamps that could hide a failure, counted per env over the control step
         self.blown_up = ti.field(ti.i32, shape=B)
+        self.speed_capped = ti.field(ti.i32, shape=B)  # particle-substeps whose speed met speed_cap
+        self.overflowed = ti.field(ti.i32, shape=B)  # neighbours the full lists dropped, summed over substeps
         # the liquid
         if self.fluid_mode:
             self.pbf = PBFSolver(B, N, cfg.particle_spacing, cfg.fluid)
@@ -202,6 +204,10 @@ class World:
     @ti.kernel
     def _kernel_begin_step(self):
         for i_env in range(self.num_envs):
+            self.speed_capped[i_env] = 0
+            self.overflowed[i_env] = 0
+            if ti.static(self.fluid_mode):
+                self.pbf.capped[i_env] = 0
             self.mug_static_imp[i_env] = ti.Vector.zero(float, 3)
             self.kin_com[i_env, 0] = self.mug_com[i_env]
             self.kin_quat[i_env, 0] = self.mug_quat[i_env]
@@ -233,6 +239,7 @@ class World:
                 s = vi.norm()
                 if s > cap:
                     vi *= cap / s
+                    self.speed_capped[i_env] += 1
                 self.v[i_env, i_p] = vi
                 self.x_prev[i_env, i_p] = xi
                 self.x[i_env, i_p] = xi + h * vi
@@ -436,6 +443,7 @@ class World:
                 x_pred = self.x_prev[i_env, i_p] + self.h * self.v[i_env, i_p]
                 self.v[i_env, i_p] += (self.x[i_env, i_p] - x_pred) * inv_h
         for i_env in range(self.num_envs):
+            self.overflowed[i_env] += self.grid.overflow[i_env]
             if ti.static(self.has_mug):
                 if self.mug_support_acc[i_env].norm() == 0:
                     self.mug_support[i_env] = ti.Vector.zero(float, 3)
@@ -693,5 +701,14 @@ class World:
         return self.blown_up.to_numpy().astype(bool)
 
     def neighbour_overflow(self) -> np.ndarray:
-        """Neighbours dropped at the last substep per env because a list was full (0 when healthy)."""
-        return self.grid.overflow.to_numpy()
+        """Neighbours dropped per env because a list was full, summed over the last control step's
+        substeps (0 when healthy), (num_envs,) int."""
+        return self.overflowed.to_numpy()
+
+    def clamp_counts(self) -> dict[str, np.ndarray]:
+        """Per env, over the last control step, (num_envs,) int each: particle-substeps whose speed was
+        capped at `speed_cap` (the no-tunnelling bound), PBF corrections capped at a quarter spacing
+        (0 with proxies), and neighbours dropped by full lists."""
+        pbf = self.pbf.capped.to_numpy() if self.fluid_mode else np.zeros(self.num_envs, np.int32)
+        return {"speed_capped_particles": self.speed_capped.to_numpy(), "pbf_capped_corrections": pbf,
+                "neighbour_overflow": self.overflowed.to_numpy()}

@@ -389,6 +389,14 @@ class RobotInWorld:
         last control step, (num_envs,) int."""
         return self.limit_clamps.to_numpy()
 
+    def clamp_counts(self) -> dict[str, np.ndarray]:
+        """Every counted clamp of the last control step, per env, (num_envs,) int each: the coupler's
+        (joints pushed onto a stop), the contacts' (depenetration caps, friction-cone clamps) and the
+        world's (particle speed caps, PBF correction caps, dropped neighbours)."""
+        return {"joint_limit_clamps": self.limit_clamp_count(),
+                "depenetration_caps": self.contacts.depenetration_cap_count(),
+                "friction_cone_clamps": self.contacts.friction_cap_count(), **self.world.clamp_counts()}
+
     def touch(self) -> dict[str, np.ndarray]:
         """Mean contact with the mug over the last step: fingertip normal force [N] (num_envs, 4), its
         flag, and per sphere-carrying link whether any of its spheres touched the mug."""

@@ -109,7 +109,7 @@ class ScriptedGrasp:
 class GraspLog:
     """Per control step: time [s], mug frame pose (num_envs, 3) / (num_envs, 4), palm SE3 per env,
     particles inside the mug per env; over the run, per env: the deepest any robot sphere went into the
-    mug's solid [m] and the joints a contact pushed onto a stop (the coupling's limit clamps)."""
+    mug's solid [m] and every counted clamp summed (RobotInWorld.clamp_counts)."""
 
     times: list
     mug_pos: list
@@ -120,7 +120,7 @@ class GraspLog:
     robot: object
     particles: int
     deepest: np.ndarray
-    limit_clamps: np.ndarray
+    clamps: dict
 
 
 def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float = 0.7, spacing: float = 0.01,
@@ -140,7 +140,7 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
     world, robot, cfg = sc.world, sc.robot, sc.world.cfg
     scripts = [ScriptedGrasp(mug_pos, close=c) for c in closes]
     robot.reset(np.stack([s.q0 for s in scripts]))
-    log = GraspLog([], [], [], [], [], world, robot, sc.particles, np.zeros(n_env), np.zeros(n_env, np.int64))
+    log = GraspLog([], [], [], [], [], world, robot, sc.particles, np.zeros(n_env), {})
     for k in range(int(round(duration / cfg.ctrl_dt))):
         t = (k + 1) * cfg.ctrl_dt
         robot.set_targets(np.stack([s.targets(t) for s in scripts]))
@@ -153,7 +153,8 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
         log.palms.append([ik.frame_pose(q[e]) for e in range(n_env)])
         log.in_mug.append(sc.accounting.counts()["in_mug"].copy())
         log.deepest[:] = np.maximum(log.deepest, sphere_depths(robot)[1].max(axis=1))
-        log.limit_clamps[:] += robot.limit_clamp_count()
+        for name, count in robot.clamp_counts().items():
+            log.clamps[name] = log.clamps.get(name, 0) + count
         if callback is not None:
             callback(k, world, robot)
     return log

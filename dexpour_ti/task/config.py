@@ -43,6 +43,15 @@ class Gates:
     stands when its bottom is level with the rim (the mug's height), so rho fires as the mug reaches the
     pour pose over the bowl, before it tilts (measured to the rim centre itself, rho fired only with the
     mug tipped far past the 45 deg where r_tilt peaks, and r_tilt was never earned)."""
+    grasp_shaping: str = "mu"
+    """Which gate switches on the grasp's shaping terms (r_hand_cup_dist, r_finger_cup_dist, r_contact):
+    "mu", the paper's Eq. 7 (with r_grasp, once four fingers touch: nothing rewards the fingers'
+    way to the mug wall); "lambda", once the hand is within d_approach (a dense path from the approach
+    to the grasp; not in the paper). r_grasp stays under mu."""
+
+    def __post_init__(self) -> None:
+        if self.grasp_shaping not in ("mu", "lambda"):
+            raise ValueError(f"grasp_shaping must be 'mu' (the paper) or 'lambda', got {self.grasp_shaping!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -23,6 +23,7 @@ from dexpour_ti.physics.config import Liquid, MugGeometry
 from dexpour_ti.robot import constants, ik
 from dexpour_ti.robot.pour_scene import build_scene, liquid_points
 from dexpour_ti.task import metrics, rewards
+from dexpour_ti.task.clamps import CLAMP_COUNTS
 from dexpour_ti.task.config import MOTION_TERMS, TERM_NAMES, TaskConfig
 
 D = constants.DOF
@@ -49,12 +50,6 @@ def obs_layout(action_dim: int, observe_time: bool = False, observe_targets: boo
         out[name] = slice(i, i + n)
         i += n
     return out
-
-
-COUPLING_COUNTS = ("joint_limit_clamps", "depenetration_caps", "friction_cone_clamps")
-"""Per env and step in `info`, summed over the episode in `final_info`: the coupling's counted limits
-(RobotInWorld.limit_clamp_count: a contact pushed a joint onto its stop; SphereContacts.depenetration_cap_count:
-an overlap deeper than one iteration may resolve; SphereContacts.friction_cap_count: a robot-mug contact slid)."""
 
 
 class DexPourVecEnv(VectorEnv):
@@ -111,8 +106,8 @@ class DexPourVecEnv(VectorEnv):
         self.empty_steps = np.zeros(B, np.int64)
         self.fell_ever = np.zeros(B, bool)  # the mug lay on the floor / left the workspace during the episode
         self.left_ever = np.zeros(B, bool)
-        # the coupling's counted limits over the episode (COUPLING_COUNTS)
-        self.ep_counts = {k: np.zeros(B, np.int64) for k in COUPLING_COUNTS}
+        # the counted clamps over the episode (CLAMP_COUNTS)
+        self.ep_counts = {k: np.zeros(B, np.int64) for k in CLAMP_COUNTS}
         self.settle_steps = max(int(round(cfg.settle_seconds / self.ctrl_dt)), 1)
         self.mug_vel_prev = np.zeros((B, 3))
         self.bowl_xy = np.tile(np.asarray(cfg.bowl_nominal_xy, float), (B, 1))
@@ -275,9 +270,7 @@ class DexPourVecEnv(VectorEnv):
         truncated = ((self.steps >= self.max_steps) | blown) & ~terminated
         reward = np.where(blown, 0.0, rew.total)
         self.tracker.update(rew, st, in_bowl, spilled, blown)
-        step_counts = {"joint_limit_clamps": self.robot.limit_clamp_count(),
-                       "depenetration_caps": self.robot.contacts.depenetration_cap_count(),
-                       "friction_cone_clamps": self.robot.contacts.friction_cap_count()}
+        step_counts = self.robot.clamp_counts()
         for k, v in step_counts.items():
             self.ep_counts[k] += v
         info: dict[str, Any] = {

@@ -177,14 +177,18 @@ def gates(s: RewardState, c: TaskConfig) -> dict[str, np.ndarray]:
     return {"lambda": lam, "mu": mu, "v": v, "rho": rho}
 
 
-def term_gate(g: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The gate (0/1, float) that multiplies each term in Fig. 3."""
+def term_gate(g: dict[str, np.ndarray], c: TaskConfig) -> dict[str, np.ndarray]:
+    """The gate (0/1, float) that multiplies each term in Fig. 3 (the grasp's shaping terms: see
+    Gates.grasp_shaping)."""
     one = np.ones_like(g["lambda"], dtype=np.float64)
     out = {}
     for t in STAGE_TERMS[1]:
         out[t] = 1.0 - g["lambda"]
     for t in STAGE_TERMS[2] + ("r_lift",):
         out[t] = g["mu"].astype(np.float64)
+    if c.gates.grasp_shaping == "lambda":
+        for t in ("r_hand_cup_dist", "r_finger_cup_dist", "r_contact"):
+            out[t] = g["lambda"].astype(np.float64)
     for t in ("r_cup_dist", "p_tilt"):
         out[t] = g["v"].astype(np.float64)
     for t in STAGE_TERMS[4]:
@@ -206,7 +210,7 @@ def compute(s: RewardState, c: TaskConfig, weights: dict[str, float] | None = No
     """The total reward per env and its parts. `weights` overrides c.weights (the curriculum's)."""
     w = c.weights if weights is None else weights
     g = gates(s, c)
-    tg = term_gate(g)
+    tg = term_gate(g, c)
     raw, weighted = {}, {}
     total = np.zeros(len(s.palm))
     for name, fn in TERMS.items():

@@ -84,3 +84,29 @@ def test_reset_of_a_subset_leaves_the_other_envs_untouched(small_world):
     small_world.set_particles([0], np.array([[[0.2, 0.2, 0.3]]]))
     np.testing.assert_array_equal(small_world.particle_positions()[1], other)
     np.testing.assert_allclose(small_world.particle_positions()[0, 0], [0.2, 0.2, 0.3], atol=1e-7)
+
+
+def test_clamps_are_counted_per_env_and_step():
+    """A particle thrown faster than the speed cap is counted in its env every substep; a resting one
+    is not; fluid particles packed at half the spacing have their PBF corrections capped;
+    every count is per control step (cleared by the next)."""
+    world = World(WorldConfig(num_envs=2, max_particles=1, liquid=Liquid.PROXY))
+    fast = 2.0 * world.cfg.speed_cap
+    world.set_particles(None, np.array([[[0.0, 0.0, 0.5]], [[0.0, 0.0, 0.5]]]),
+                        velocities=np.array([[[fast, 0.0, 0.0]], [[0.0, 0.0, 0.0]]]))
+    world.step()
+    counts = world.clamp_counts()
+    assert counts["speed_capped_particles"].tolist() == [world.cfg.substeps, 0]
+    assert counts["pbf_capped_corrections"].tolist() == [0, 0] and counts["neighbour_overflow"].tolist() == [0, 0]
+    world.set_particles([0], np.array([[[0.0, 0.0, 0.5]]]))  # at rest again: the next step counts nothing
+    world.step()
+    assert world.clamp_counts()["speed_capped_particles"].tolist() == [0, 0]
+
+    spacing = 0.02
+    fluid = World(WorldConfig(num_envs=2, max_particles=27, liquid=Liquid.FLUID, particle_spacing=spacing))
+    block = scene.lattice_block((-0.03, -0.03, 0.2), (0.03, 0.03, 0.26), spacing / 2)[:27]
+    fluid.set_particles([0], block[None])
+    fluid.set_particles([1], (block[:1] + [0.3, 0.0, 0.0])[None])
+    fluid.step()
+    capped = fluid.clamp_counts()["pbf_capped_corrections"]
+    assert capped[0] > 0 and capped[1] == 0

@@ -7,6 +7,7 @@ Envs: proxy world env 0 = closing hand, env 1 = open hand (the control); fluid w
 Hold quality (bounds: slip of the mug in the palm < 5 mm over the 3 s hold, rotation in the palm
 < 5 deg, tilt from vertical < 5 deg at the end). Measured: proxies slip 1.63 mm, rotation 0.80 deg,
 tilt 3.0 deg, lifted 0.290 m; fluid 0.23 mm, 0.10 deg, 0.8 deg, 0.291 m (README). See docs/physics.md.
+No depenetration cap, particle speed cap, PBF correction cap or dropped neighbour in either.
 """
 
 from __future__ import annotations
@@ -36,8 +37,15 @@ def _report(name, m):
 
 
 def _report_contacts(name, run):
-    print(f"{name}: deepest robot sphere in the mug {run.deepest[0] * 1e3:.2f} mm, joints held at a stop "
-          f"by a contact {run.limit_clamps[0]}")
+    print(f"{name}: deepest robot sphere in the mug {run.deepest[0] * 1e3:.2f} mm, clamps "
+          f"{ {k: int(v[0]) for k, v in run.clamps.items()} }")
+
+
+def _assert_unclamped(run):
+    """No overlap deeper than one iteration resolves, no particle at the speed cap, no PBF correction
+    capped, no neighbour dropped, over the whole grasp, lift and hold (the closing hand's env)."""
+    for name in ("depenetration_caps", "speed_capped_particles", "pbf_capped_corrections", "neighbour_overflow"):
+        assert run.clamps[name][0] == 0, name
 
 
 def test_proxy_grasp_lifts_by_friction(proxy_run):
@@ -51,6 +59,7 @@ def test_proxy_grasp_lifts_by_friction(proxy_run):
     assert m["tilt_deg"] < 5.0
     assert not proxy_run.world.blown_up_envs().any()
     assert proxy_run.deepest[0] < 1e-3  # no sphere sank a millimetre into the mug (no projection exists)
+    _assert_unclamped(proxy_run)
 
 
 def test_open_hand_does_not_lift(proxy_run):
@@ -69,6 +78,7 @@ def test_fluid_grasp_lifts_by_friction(fluid_run):
     assert m["rotation_in_palm_deg"] < 5.0
     assert m["tilt_deg"] < 5.0
     assert fluid_run.deepest[0] < 1e-3
+    _assert_unclamped(fluid_run)
 
 
 def test_fingertips_report_touch_while_holding(proxy_run):

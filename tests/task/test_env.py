@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from dexpour_ti.physics.config import Liquid
+from dexpour_ti.task.clamps import CLAMP_COUNTS
 from dexpour_ti.task.config import TaskConfig
 from dexpour_ti.task.env import DexPourVecEnv
 
@@ -116,6 +117,10 @@ def test_time_limit_autoreset_and_final_info(env):
     assert (env.steps == 0).all()  # restarted in the same step
     assert not np.array_equal(info["final_obs"], obs)
     assert set(info["reward_terms"]) == set(info["reward_raw"]) and "r_grasp" in info["reward_terms"]
+    # every counted clamp, per step in info and summed over the episode in final_info, under the trainer's names
+    assert set(env.robot.clamp_counts()) == set(CLAMP_COUNTS)
+    for key in CLAMP_COUNTS:
+        assert info[key].shape == (2,) and fi[key].shape == (2,) and (fi[key] >= info[key]).all(), key
 
 
 def test_random_elapsed_steps_spread_the_first_time_limits(env):

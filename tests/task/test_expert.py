@@ -1,6 +1,9 @@
 """The scripted expert proves the task is physically possible in our solver: with 32 proxy spheres at
 70 % fill it grasps the mug by friction, lifts it above 0.5 m, carries it and pours it into the bowl;
-every gate fires in order and every stage's reward terms contribute, the pour's tilt among them."""
+every gate fires in order and every stage's reward terms contribute, the pour's tilt among them. In
+PBF fluid (1 cm) the same script pours the liquid into the bowl. Neither episode hits a depenetration
+cap or drops a neighbour, no particle's speed reaches the no-tunnelling cap and no PBF correction
+is capped."""
 
 from __future__ import annotations
 
@@ -21,11 +24,10 @@ def expert_env():
                          autoreset=False)
 
 
-@pytest.fixture(scope="module")
-def episode(expert_env):
-    env = expert_env
+def _expert_episode(env, seed: int):
+    """One scripted episode: its final_info and the step at which each gate first fired."""
     expert = ScriptedExpert(env)
-    env.reset(seed=5)
+    env.reset(seed=seed)
     first = {}
     for k in range(env.max_steps):
         _, _, term, trunc, info = env.step(expert.act())
@@ -37,6 +39,11 @@ def episode(expert_env):
     raise AssertionError("the episode did not end")
 
 
+@pytest.fixture(scope="module")
+def episode(expert_env):
+    return _expert_episode(expert_env, 5)
+
+
 def test_expert_pours_proxies_into_the_bowl(episode):
     fi, first = episode
     print({k: round(v, 3) for k, v in fi.items() if not k.startswith("sum_")})
@@ -45,8 +52,21 @@ def test_expert_pours_proxies_into_the_bowl(episode):
     assert fi["align_success"] and fi["grasp_success"]
     assert fi["max_cup_height"] > 0.5  # the paper's "lift to at least 0.5 m"
     assert first["lambda"] < first["mu"] < first["v"] < first["rho"]  # the stages in order
-    # no overlap was ever deeper than one iteration's depenetration (there is no projection to hide one)
-    assert fi["depenetration_caps"] == 0
+    # no overlap was ever deeper than one iteration's depenetration (there is no projection to hide one),
+    # no neighbour dropped, no particle at the speed cap
+    assert fi["depenetration_caps"] == 0 and fi["neighbour_overflow"] == 0 and fi["speed_capped_particles"] == 0
+
+
+def test_expert_pours_fluid_into_the_bowl():
+    env = DexPourVecEnv(TaskConfig(num_envs=1, liquid=Liquid.FLUID, fill=0.7, curriculum=None, seed=5),
+                        autoreset=False)
+    fi, first = _expert_episode(env, 5)
+    print({k: round(v, 3) for k, v in fi.items() if not k.startswith("sum_")})
+    assert fi["success"] and not fi["fallen"] and not fi["blown"]
+    assert fi["transfer_efficiency"] >= 0.9 and fi["grasp_success"]
+    assert first["lambda"] < first["mu"] < first["v"] < first["rho"]
+    assert fi["depenetration_caps"] == 0 and fi["neighbour_overflow"] == 0 and fi["speed_capped_particles"] == 0
+    assert fi["pbf_capped_corrections"] == 0
 
 
 def test_every_stage_contributes(episode):

@@ -137,6 +137,26 @@ def test_total_is_the_gated_weighted_sum():
         assert rew.weighted[t][0] == pytest.approx(DEFAULT_WEIGHTS[t] * rew.raw[t][0])
 
 
+def test_grasp_shaping_gate():
+    """Hand near the mug, three fingers on it: the paper's gate (mu) pays no grasp term; with the
+    lambda gate the shaping terms pay, r_grasp and r_lift still wait for mu."""
+    from dataclasses import replace
+
+    from dexpour_ti.task.config import Gates
+
+    s = state(finger_touch=np.array([[True, True, True, False]]), link_contacts=np.array([5]))
+    paper = rewards.compute(s, CFG)
+    dense = rewards.compute(s, replace(CFG, gates=Gates(grasp_shaping="lambda")))
+    assert paper.gates["lambda"][0] and not paper.gates["mu"][0]
+    for t in STAGE_TERMS[2] + ("r_lift",):
+        assert paper.weighted[t][0] == 0.0
+    for t in ("r_hand_cup_dist", "r_finger_cup_dist", "r_contact"):
+        assert dense.weighted[t][0] == pytest.approx(DEFAULT_WEIGHTS[t] * dense.raw[t][0]) and dense.raw[t][0] > 0
+    assert dense.weighted["r_grasp"][0] == 0.0 and dense.weighted["r_lift"][0] == 0.0
+    with pytest.raises(ValueError, match="grasp_shaping"):
+        Gates(grasp_shaping="nu")
+
+
 def test_ablation_presets_zero_exactly_their_stages():
     for name, stages in {"stages_123": (1, 2, 3), "stages_124": (1, 2, 4), "stages_134": (1, 3, 4),
                          "stages_234": (2, 3, 4)}.items():
