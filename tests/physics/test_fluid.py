@@ -63,7 +63,7 @@ def run():
         pos[env, : len(cup)] = scene.mug_to_world(cup, p, q)
     world.set_particles(None, pos, counts=counts)
     dt = cfg.ctrl_dt
-    out = {"force": [], "counts": [], "ke": [], "overflow": 0}
+    out = {"force": [], "counts": [], "ke": [], "overflow": 0, "snapshots": []}
     for k in range(STEPS):
         for env in (2, 3, 4):
             world.set_mug_target([env], *mug_path(env, (k + 1) * dt))
@@ -74,6 +74,9 @@ def run():
         out["counts"].append(np.stack([c["in_mug"], c["in_bowl"], c["spilled"], c["total"]], 1))
         out["ke"].append(0.5 * world.pbf.mass * (v[0] ** 2).sum())
         out["overflow"] = max(out["overflow"], int(world.neighbour_overflow().max()))
+        if k % 45 == 44:  # the particles and bodies, for the independent count
+            out["snapshots"].append((world.particle_positions(), world.num_active.to_numpy(), *world.mug_pose(),
+                                     world.bowl_pos.to_numpy(), out["counts"][-1]))
     out.update(world=world, cup_count=len(cup), column_count=len(column), force=np.array(out["force"]),
                counts=np.array(out["counts"]), ke=np.array(out["ke"]))
     return out
@@ -137,7 +140,24 @@ def test_pouring_without_bowl_ends_on_the_floor(run):
     assert np.mean(x[:, 2] < 0.05) > 0.9  # on the floor
 
 
-def test_particle_count_conserved(run):
-    totals = run["counts"][:, :, :3].sum(axis=2)
-    assert np.all(totals[:, 1:] == run["cup_count"])
-    assert np.all(totals[:, 0] == run["column_count"])
+def test_every_particle_is_kept_and_counted_where_it_is(run):
+    """No particle appears or vanishes (the active counts stay the initial ones), every one is finite and
+    inside the world, and the accounting's mug and bowl counts agree with the particles' positions
+    classified here, in numpy, from the cavities' geometry."""
+    world, bowl = run["world"], BowlGeometry()
+    half = world.cfg.world_half_extent
+    for x, active, mug_pos, mug_quat, bowl_pos, counts in run["snapshots"]:
+        assert active.tolist() == [run["column_count"]] + [run["cup_count"]] * 4
+        for env in range(5):
+            p = x[env, : active[env]].astype(np.float64)
+            assert np.isfinite(p).all() and (np.abs(p[:, :2]) < half).all() and (p[:, 2] > -0.01).all()
+            local = (p - mug_pos[env]) @ scene.quat_to_matrix(mug_quat[env])  # mug frame: R^T (p - origin)
+            in_mug = (np.hypot(local[:, 0], local[:, 1]) < MUG.inner_radius) & (local[:, 2] >= MUG.bottom_thickness) \
+                & (local[:, 2] <= MUG.height)
+            q = p - bowl_pos[env] - [0.0, 0.0, bowl.bottom_z]
+            in_bowl = ~in_mug & (np.hypot(q[:, 0], q[:, 1]) < bowl.inner_radius) & (q[:, 2] >= bowl.wall_thickness) \
+                & (q[:, 2] <= bowl.height)
+            # (float32 positions against float64 here: a particle exactly on a cavity's boundary could differ)
+            assert abs(int(in_mug.sum()) - counts[env, 0]) <= 1 and abs(int(in_bowl.sum()) - counts[env, 1]) <= 1, env
+    # and the pour moved the liquid from one place to the other: the count checks more than zeros
+    assert run["snapshots"][-1][-1][3, 1] > 0.5 * run["cup_count"] and run["snapshots"][0][-1][1, 0] > 0
