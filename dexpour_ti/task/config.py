@@ -46,8 +46,9 @@ class Gates:
     grasp_shaping: str = "mu"
     """Which gate switches on the grasp's shaping terms (r_hand_cup_dist, r_finger_cup_dist, r_contact):
     "mu", the paper's Eq. 7 (with r_grasp, once four fingers touch: nothing rewards the fingers'
-    way to the mug wall); "lambda", once the hand is within d_approach (a dense path from the approach
-    to the grasp; not in the paper). r_grasp stays under mu."""
+    way to the mug wall); "lambda", once the hand is within d_approach and the mug stands upright (a
+    dense path from the approach to the grasp; not in the paper; a mug knocked over earns nothing).
+    r_grasp stays under mu."""
 
     def __post_init__(self) -> None:
         if self.grasp_shaping not in ("mu", "lambda"):

@@ -11,8 +11,8 @@ from dexpour_ti.task import rewards
 #: The mug counts as lifted (off the floor) when its lowest point is above this height [m].
 LIFTED_HEIGHT = 0.02
 #: A mug tilted more than this from vertical [deg] is not held upright (grasp success needs upright) and,
-#: with its lowest point within FALLEN_HEIGHT of the floor, has fallen.
-UPRIGHT_TILT_DEG = 60.0
+#: with its lowest point within FALLEN_HEIGHT of the floor, has fallen (rewards.UPRIGHT_TILT_DEG).
+UPRIGHT_TILT_DEG = rewards.UPRIGHT_TILT_DEG
 FALLEN_HEIGHT = 0.05
 
 

@@ -59,6 +59,11 @@ def dist_cup_target(s: RewardState) -> np.ndarray:
     return _norm(s.opening - s.target)
 
 
+UPRIGHT_TILT_DEG = 60.0
+"""[deg] A mug tilted further from vertical is not upright (metrics: grasp success, fallen; the lambda
+grasp shaping)."""
+
+
 def tilt_rad(s: RewardState) -> np.ndarray:
     """Angle of the mug's axis from vertical = angle of its rim plane from horizontal."""
     return np.arccos(np.clip(s.mug_axis[:, 2], -1.0, 1.0))
@@ -177,9 +182,9 @@ def gates(s: RewardState, c: TaskConfig) -> dict[str, np.ndarray]:
     return {"lambda": lam, "mu": mu, "v": v, "rho": rho}
 
 
-def term_gate(g: dict[str, np.ndarray], c: TaskConfig) -> dict[str, np.ndarray]:
+def term_gate(g: dict[str, np.ndarray], c: TaskConfig, upright: np.ndarray) -> dict[str, np.ndarray]:
     """The gate (0/1, float) that multiplies each term in Fig. 3 (the grasp's shaping terms: see
-    Gates.grasp_shaping)."""
+    Gates.grasp_shaping; `upright`: the mug within UPRIGHT_TILT_DEG of vertical)."""
     one = np.ones_like(g["lambda"], dtype=np.float64)
     out = {}
     for t in STAGE_TERMS[1]:
@@ -188,7 +193,7 @@ def term_gate(g: dict[str, np.ndarray], c: TaskConfig) -> dict[str, np.ndarray]:
         out[t] = g["mu"].astype(np.float64)
     if c.gates.grasp_shaping == "lambda":
         for t in ("r_hand_cup_dist", "r_finger_cup_dist", "r_contact"):
-            out[t] = g["lambda"].astype(np.float64)
+            out[t] = (g["lambda"] & upright).astype(np.float64)
     for t in ("r_cup_dist", "p_tilt"):
         out[t] = g["v"].astype(np.float64)
     for t in STAGE_TERMS[4]:
@@ -210,7 +215,7 @@ def compute(s: RewardState, c: TaskConfig, weights: dict[str, float] | None = No
     """The total reward per env and its parts. `weights` overrides c.weights (the curriculum's)."""
     w = c.weights if weights is None else weights
     g = gates(s, c)
-    tg = term_gate(g, c)
+    tg = term_gate(g, c, tilt_rad(s) < np.radians(UPRIGHT_TILT_DEG))
     raw, weighted = {}, {}
     total = np.zeros(len(s.palm))
     for name, fn in TERMS.items():

@@ -153,6 +153,10 @@ def test_grasp_shaping_gate():
     for t in ("r_hand_cup_dist", "r_finger_cup_dist", "r_contact"):
         assert dense.weighted[t][0] == pytest.approx(DEFAULT_WEIGHTS[t] * dense.raw[t][0]) and dense.raw[t][0] > 0
     assert dense.weighted["r_grasp"][0] == 0.0 and dense.weighted["r_lift"][0] == 0.0
+    lying = rewards.compute(state(finger_touch=np.array([[True, True, True, False]]), link_contacts=np.array([5]),
+                                  mug_axis=np.array([[1.0, 0.0, 0.0]]), palm=np.array([[0.64, 0.0, 0.05]])),
+                            replace(CFG, gates=Gates(grasp_shaping="lambda")))
+    assert lying.gates["lambda"][0] and lying.weighted["r_contact"][0] == 0.0  # a mug knocked over earns nothing
     with pytest.raises(ValueError, match="grasp_shaping"):
         Gates(grasp_shaping="nu")
 
