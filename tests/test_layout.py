@@ -15,6 +15,7 @@ FORBIDDEN = {
     "physics": {"gymnasium", "torch", "stable_baselines3", "dexpour_ti.robot", "dexpour_ti.task", "train", "viz"},
     "fluid": {"gymnasium", "torch", "stable_baselines3", "dexpour_ti.robot", "dexpour_ti.task", "train", "viz"},
     "robot": {"gymnasium", "torch", "stable_baselines3", "dexpour_ti.task", "train", "viz"},
+    "render": {"gymnasium", "torch", "stable_baselines3", "dexpour_ti.task", "train", "viz"},
     "task": {"torch", "stable_baselines3", "train", "viz"},
 }
 ALLOWED = {("task", "sb3.py"): {"stable_baselines3"}}

@@ -56,10 +56,20 @@ class DexPourVecEnv(VectorEnv):
     """The pouring task over `cfg.num_envs` envs on the current Taichi backend (if none was initialised,
     the one `DEXPOUR_BACKEND` names, default taichi-cpu)."""
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"], "render_fps": 60}
 
-    def __init__(self, cfg: TaskConfig | None = None, *, autoreset: bool = True) -> None:
+    def __init__(self, cfg: TaskConfig | None = None, *, autoreset: bool = True, render_mode: str | None = None,
+                 render_resolution: tuple[int, int] = (640, 480), render_camera: str = "side") -> None:
+        """`render_mode="rgb_array"`: `render()` draws every env offscreen (GGUI; Vulkan's software driver
+        without a GPU) at `render_resolution` (width, height) from `render_camera` (side, top, grasp)."""
         cfg = TaskConfig() if cfg is None else cfg
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        from dexpour_ti.render.scene import CAMERAS
+
+        if render_camera not in CAMERAS:
+            raise ValueError(f"unknown camera {render_camera!r}; choose from {CAMERAS}")
+        self.render_mode, self.render_resolution, self.render_camera = render_mode, render_resolution, render_camera
         ensure_backend()
         self.cfg = cfg
         self.autoreset = autoreset
@@ -351,6 +361,16 @@ class DexPourVecEnv(VectorEnv):
     def robot_q(self) -> np.ndarray:
         """Joint positions [rad], (num_envs, 23), as last read."""
         return self._last["q"]
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """With render_mode "rgb_array": one (H, W, 3) uint8 frame per env, the scene as it stands now
+        (Gymnasium's convention for vector envs); None without a render mode."""
+        if self.render_mode is None:
+            return None
+        from dexpour_ti.render.scene import frame_state, shared_renderer
+
+        r = shared_renderer(self.mug, self.bowl, self.render_resolution, self.world.capacity)
+        return tuple(r.render(frame_state(self.world, self.robot, i), self.render_camera) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs) -> None:
         pass

@@ -22,13 +22,18 @@ CONTROL_DT = WorldConfig().ctrl_dt
 class DexPourEnv(gym.Env):
     """A `DexPourVecEnv` of one env without autoreset (the backend: as `DexPourVecEnv` starts it)."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 60}
 
-    def __init__(self, cfg: TaskConfig | None = None, **overrides) -> None:
+    def __init__(self, cfg: TaskConfig | None = None, render_mode: str | None = None,
+                 render_resolution: tuple[int, int] = (640, 480), render_camera: str = "side", **overrides) -> None:
+        """`render_mode="rgb_array"`: `render()` returns the frame (H, W, 3) uint8 (DexPourVecEnv.render);
+        the other keywords are `TaskConfig` fields."""
         from dexpour_ti.task.env import DexPourVecEnv
 
         cfg = replace(cfg or TaskConfig(), num_envs=1, **overrides)
-        self.vec = DexPourVecEnv(cfg, autoreset=False)
+        self.vec = DexPourVecEnv(cfg, autoreset=False, render_mode=render_mode, render_resolution=render_resolution,
+                                 render_camera=render_camera)
+        self.render_mode = render_mode
         self.observation_space = self.vec.single_observation_space
         self.action_space = self.vec.single_action_space
         self._needs_reset = True
@@ -55,9 +60,14 @@ class DexPourEnv(gym.Env):
             out["episode"] = {k: np.asarray(v)[0].item() for k, v in info["final_info"].items()}
         return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), out
 
+    def render(self) -> np.ndarray | None:
+        frames = self.vec.render()
+        return None if frames is None else frames[0]
+
 
 def make_vec_env(num_envs: int = 1, max_episode_steps: int | None = None, cfg: TaskConfig | None = None,
-                 **overrides):
+                 render_mode: str | None = None, render_resolution: tuple[int, int] = (640, 480),
+                 render_camera: str = "side", **overrides):
     """`gym.make_vec`'s entry point: a `DexPourVecEnv` of `num_envs` envs (autoreset in the same step);
     `max_episode_steps` (control steps, 60 Hz) sets the episode length, the other keywords are
     `TaskConfig` fields."""
@@ -66,7 +76,7 @@ def make_vec_env(num_envs: int = 1, max_episode_steps: int | None = None, cfg: T
     cfg = replace(cfg or TaskConfig(), num_envs=num_envs, **overrides)
     if max_episode_steps is not None:
         cfg = replace(cfg, episode_seconds=max_episode_steps * CONTROL_DT)
-    return DexPourVecEnv(cfg)
+    return DexPourVecEnv(cfg, render_mode=render_mode, render_resolution=render_resolution, render_camera=render_camera)
 
 
 def register() -> None:

@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from dexpour_ti.render.scene import shared_renderer
 from viz import render
 
 pytestmark = pytest.mark.render  # (make test-fast leaves these out)
@@ -21,8 +22,7 @@ def setup():
     env = render.make_task_env("fluid", 0.7, seed=3, num_envs=2)
     env.reset(seed=3)
     try:
-        renderer = render.SceneRenderer(mug=env.mug, bowl=env.bowl, resolution=RES,
-                                        max_particles=env.world.capacity)
+        renderer = shared_renderer(env.mug, env.bowl, RES, env.world.capacity)
     except Exception as e:  # noqa: BLE001 - say what is missing instead of a Vulkan stack trace
         pytest.fail(f"GGUI could not open an offscreen window ({type(e).__name__}: {e}); without a GPU, install "
                     f"Vulkan's software driver (Debian/Ubuntu: mesa-vulkan-drivers libvulkan1)")
@@ -146,3 +146,29 @@ def test_render_episode_refuses_autoreset(setup, tmp_path):
             render.render_episode(env, lambda obs: obs, tmp_path, renderer=r)
     finally:
         env.autoreset = False
+
+
+def test_gymnasium_render_mode_rgb_array(setup):
+    """gym.make(..., render_mode="rgb_array"): render() gives the frame the renderer draws of that env;
+    a vector env gives one per env; an unknown mode is refused."""
+    import gymnasium as gym
+
+    import dexpour_ti.task  # noqa: F401  (registers DexPour-v0)
+
+    env, r = setup
+    single = gym.make("DexPour-v0", render_mode="rgb_array", render_resolution=RES, liquid=env.cfg.liquid, seed=4)
+    single.reset(seed=4)
+    frame = single.render()
+    assert frame.shape == (RES[1], RES[0], 3) and frame.dtype == np.uint8
+    assert np.array_equal(frame, r.render_env(single.unwrapped.vec, 0, "side"))
+    assert render.colour_mask(frame, render.MUG_COLOUR).sum() > 50
+    vec = gym.make_vec("DexPour-v0", num_envs=2, render_mode="rgb_array", render_resolution=RES, liquid=env.cfg.liquid)
+    vec.reset(seed=5)
+    frames = vec.render()
+    assert len(frames) == 2 and not np.array_equal(frames[0], frames[1])  # each env's own randomised scene
+    from dexpour_ti.task.env import DexPourVecEnv
+
+    with pytest.raises(ValueError, match="render_mode"):
+        DexPourVecEnv(render_mode="depth")
+    with pytest.raises(ValueError, match="unknown camera"):
+        DexPourVecEnv(render_mode="rgb_array", render_camera="front")

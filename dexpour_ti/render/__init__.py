@@ -1,0 +1,1 @@
+"""Offscreen rendering of the scene (GGUI)."""
