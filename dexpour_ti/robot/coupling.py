@@ -342,6 +342,7 @@ class RobotInWorld:
         """The step's records cleared; the drives' gravity feed-forward at the current pose (on the
         device: no host round-trip per step)."""
         self.limit_clamps.fill(0)
+        self.dyn.velocity_clamped.fill(0)
         self.tau_contact.fill(0)
         self.tau_drive.fill(0)
         if self.gravity_compensation:
@@ -391,9 +392,11 @@ class RobotInWorld:
 
     def clamp_counts(self) -> dict[str, np.ndarray]:
         """Every counted clamp of the last control step, per env, (num_envs,) int each: the coupler's
-        (joints pushed onto a stop), the contacts' (depenetration caps, friction-cone clamps) and the
-        world's (particle speed caps, PBF correction caps, dropped neighbours)."""
+        (joints pushed onto a stop), the drives' (joint-substeps at a velocity limit), the contacts'
+        (depenetration caps, friction-cone clamps) and the world's (particle speed caps, PBF correction
+        caps, dropped neighbours)."""
         return {"joint_limit_clamps": self.limit_clamp_count(),
+                "joint_velocity_clamps": self.dyn.velocity_clamp_count(),
                 "depenetration_caps": self.contacts.depenetration_cap_count(),
                 "friction_cone_clamps": self.contacts.friction_cap_count(), **self.world.clamp_counts()}
 

@@ -54,7 +54,7 @@ def cholesky_solve(A: ti.template(), i_env, b: ti.template(), x: ti.template(), 
 class ArticulationDynamics:
     """M(q), b(q, qd) and PD-driven forward dynamics of `num_envs` robots (fields [num_envs, ...], f64)."""
 
-    STATE = ("q", "qd", "target", "tau_ff", "applied")
+    STATE = ("q", "qd", "target", "tau_ff", "applied", "velocity_clamped")
     """Carried from one control step to the next (physics/state.py); the fields without an env axis
     are the model, the rest is recomputed within a step."""
     PARAMS = ()
@@ -103,6 +103,7 @@ class ArticulationDynamics:
         self.target = ti.field(f64, shape=(B, D))
         self.tau_ff = ti.field(f64, shape=(B, D))  # feed-forward / external joint torques [N m]
         self.applied = ti.field(f64, shape=(B, D))  # drive torque actually applied at the last step
+        self.velocity_clamped = ti.field(ti.i32, shape=B)  # joint-steps held at a velocity limit, until cleared
         self.omega = ti.Vector.field(3, f64, shape=(B, L))
         self.alpha = ti.Vector.field(3, f64, shape=(B, L))
         self.acc = ti.Vector.field(3, f64, shape=(B, L))
@@ -238,6 +239,8 @@ class ArticulationDynamics:
             for i in range(D):
                 v = self.qd[i_env, i] + h * self.qdd[i_env, i]
                 if enforce_limits == 1:  # the joint velocity limits, as the robots' controllers enforce them
+                    if ti.abs(v) > self.vel_limit[i]:
+                        self.velocity_clamped[i_env] += 1
                     v = ti.min(ti.max(v, -self.vel_limit[i]), self.vel_limit[i])
                 q = self.q[i_env, i] + h * v
                 if enforce_limits == 1:
@@ -266,6 +269,11 @@ class ArticulationDynamics:
     def set_feedforward(self, tau: np.ndarray) -> None:
         """Feed-forward joint torques [N m], (num_envs, 23) (added to the drives; torque mode: the command)."""
         self.tau_ff.from_numpy(check_joint_array(tau, self.num_envs, name="tau", check_limits=False))
+
+    def velocity_clamp_count(self) -> np.ndarray:
+        """Per env: joint-steps whose velocity the limits held (VELOCITY_LIMIT) since the count was last
+        cleared (the coupler clears it every control step), (num_envs,) int."""
+        return self.velocity_clamped.to_numpy()
 
     def mass_matrix(self) -> np.ndarray:
         """M(q) at the current state, without armature, (num_envs, 23, 23)."""

@@ -197,3 +197,21 @@ def test_joint_limits_hold(robot_model):
     q, _ = dyn.state()
     assert np.all(q >= constants.POSITION_LOWER - 1e-9) and np.all(q <= constants.POSITION_UPPER + 1e-9)
     assert np.any(np.isclose(q[0], constants.POSITION_UPPER))
+
+
+def test_velocity_limits_hold_and_are_counted(robot_model):
+    """A far target at full drive: every arm joint's speed stays within its limit, and the substeps the
+    limit held are counted; a target at the current pose counts nothing."""
+    dyn = ArticulationDynamics(robot_model, 2)
+    q0 = np.broadcast_to(constants.HOME_QPOS, (2, constants.DOF)).copy()
+    dyn.set_state(q0)
+    target = q0.copy()
+    target[0, :7] += 1.5  # env 0 swings its arm; env 1 holds still
+    dyn.set_targets(target)
+    dyn.set_feedforward(dyn.gravity_torques())
+    for _ in range(240):
+        dyn.step(1.0 / 960.0)
+        _, qd = dyn.state()
+        assert np.all(np.abs(qd) <= constants.VELOCITY_LIMIT + 1e-12)
+    counts = dyn.velocity_clamp_count()
+    assert counts[0] > 0 and counts[1] == 0
