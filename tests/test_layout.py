@@ -1,7 +1,9 @@
 """One-way imports: physics and fluid code never import the robot; physics, fluid and robot code never
 import the task, trainer or RL libraries; the task never imports torch or the trainer, and
 stable-baselines3 only in its adapter (task/sb3.py). The coupler (robot/coupling.py) is the one module
-that knows the articulation and the sphere contacts together."""
+that knows the articulation and the sphere contacts together. Across the top-level folders: the
+package imports no script folder, viz and train import each other only lazily, and no module imports
+another's private names."""
 
 from __future__ import annotations
 
@@ -46,3 +48,54 @@ def test_one_coupler():
     both = [f.relative_to(ROOT).as_posix() for f in ROOT.rglob("*.py")
             if {"dexpour_ti.robot.dynamics", "dexpour_ti.physics.sphere_contacts"} <= _imports(f)]
     assert both == ["robot/coupling.py"], both
+
+
+REPO = ROOT.parent
+FOLDERS = ("dexpour_ti", "train", "viz", "bench", "robots")
+
+
+def _module_level_imports(path: Path) -> set[str]:
+    """Imports at module level only (function-level imports are lazy: they run when used)."""
+    names = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+        elif isinstance(node, ast.If):  # `if TYPE_CHECKING:` blocks are not imports at run time
+            continue
+    return names
+
+
+def _top(name: str) -> str:
+    return name.split(".")[0]
+
+
+@pytest.mark.parametrize("folder", FOLDERS)
+def test_top_level_folders_import_one_way(folder):
+    """The package imports none of the scripts' folders; viz does not import the trainer at module level,
+    nor the trainer viz (rendering is a side job, imported when used); bench may use the trainer."""
+    files = list((REPO / folder).rglob("*.py"))
+    assert files, f"{folder} has no modules"
+    for f in files:
+        everywhere, module_level = _imports(f), _module_level_imports(f)
+        if folder == "dexpour_ti":
+            bad = {n for n in everywhere if _top(n) in ("train", "viz", "bench", "tests", "robots")}
+        elif folder == "viz":
+            bad = {n for n in module_level if _top(n) in ("train", "bench", "tests")}
+        elif folder == "train":
+            bad = {n for n in module_level if _top(n) in ("viz", "bench", "tests")}
+        else:
+            bad = {n for n in everywhere if _top(n) == "tests"}
+        assert not bad, f"{f.relative_to(REPO)} imports {sorted(bad)}"
+
+
+def test_no_private_names_across_modules():
+    """No module imports another module's private (underscore) names: what crosses a module boundary is
+    its public API."""
+    for folder in FOLDERS:
+        for f in (REPO / folder).rglob("*.py"):
+            for node in ast.walk(ast.parse(f.read_text())):
+                if isinstance(node, ast.ImportFrom) and node.module and _top(node.module) in FOLDERS:
+                    private = [a.name for a in node.names if a.name.startswith("_") and a.name != "__version__"]
+                    assert not private, f"{f.relative_to(REPO)} imports {private} from {node.module}"
