@@ -4,7 +4,8 @@ for stable-baselines3, which has no such schedule.
 Rule (rl_games `AdaptiveScheduler`): after an update whose KL divergence between the old and the new
 policy exceeded twice the target, divide the rate by 1.5 (not below min_lr); below half the target,
 multiply it by 1.5 (not above max_lr); otherwise keep it. rl_games applies it per minibatch; here it
-runs once per PPO iteration on SB3's `train/approx_kl` (the mean over the last epoch's minibatches).
+runs once per PPO iteration on SB3's `train/approx_kl` (the mean over the last epoch's minibatches):
+train/ppo.py installs `AdaptiveLR` as the model's schedule and calls `update` after every update.
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from stable_baselines3.common.callbacks import BaseCallback
 
 
 def adapt_lr(lr: float, kl: float, *, target: float = 0.016, factor: float = 1.5, min_lr: float = 1e-6,
@@ -42,23 +42,3 @@ class AdaptiveLR:
     def update(self, kl: float) -> float:
         self.lr = adapt_lr(self.lr, kl, target=self.target, min_lr=self.min_lr, max_lr=self.max_lr)
         return self.lr
-
-
-class AdaptiveKLCallback(BaseCallback):
-    """Installs `schedule` as the model's learning-rate schedule and updates it from the KL of the
-    previous update, at the end of each rollout (just before SB3 sets the optimiser's rate)."""
-
-    def __init__(self, schedule: AdaptiveLR, verbose: int = 0) -> None:
-        super().__init__(verbose)
-        self.schedule = schedule
-
-    def _on_training_start(self) -> None:
-        self.model.lr_schedule = self.schedule
-
-    def _on_rollout_end(self) -> None:
-        kl = self.model.logger.name_to_value.get("train/approx_kl")
-        if kl is not None:
-            self.schedule.update(float(kl))
-
-    def _on_step(self) -> bool:
-        return True

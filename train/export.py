@@ -25,7 +25,7 @@ def export_checkpoint(ck: Path, out: Path, device: str = "cpu") -> Path:
     """The policy of checkpoint folder `ck` (inside RUN/checkpoints/) as a policy file at `out`."""
     from stable_baselines3 import PPO
 
-    from train.ppo import CheckpointError, export_to
+    from train.runs import CheckpointError, export_to
 
     run = ck.parent.parent
     for f in (ck / "model.zip", ck / "vecnormalize.pkl", ck / "state.json", run / "config.json"):

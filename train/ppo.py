@@ -35,6 +35,9 @@ from dexpour_ti.task.clamps import CLAMP_COUNTS  # noqa: E402
 from train.device import DEVICES, resolve_device  # noqa: E402
 from dexpour_ti.provenance import provenance  # noqa: E402
 from train.presets import PRESETS, PPOSettings, TrainPreset, preset as get_preset  # noqa: E402
+from train.runs import (  # noqa: E402
+    CheckpointError, best_score, episode_means, export, latest_checkpoint, load_checkpoint, save_checkpoint,
+    task_config_dict)
 
 EPISODE_KEYS = ("episode_return", "episode_length", "transfer_efficiency", "spilled_fraction", "align_success",
                 "grasp_success", "rmse_cup_acc", "max_cup_height", "success", "gate_lambda", "gate_mu", "gate_v",
@@ -53,21 +56,11 @@ OBSERVATIONS = {
 }
 
 
-class CheckpointError(RuntimeError):
-    """A checkpoint that is damaged, missing or made for a different env."""
-
-
 def csv_columns() -> list[str]:
     from dexpour_ti.task.config import TERM_NAMES
 
     return (["iteration", "timesteps", "stage", "wall_s", "iter_s", "fps", "episodes", "lr"] + list(TRAIN_KEYS)
             + list(EPISODE_KEYS) + [f"sum_{t}" for t in TERM_NAMES])
-
-
-def task_config_dict(cfg) -> dict:
-    d = asdict(cfg)
-    d["liquid"] = cfg.liquid.name.lower()
-    return d
 
 
 def build_task_config(args, p: TrainPreset):
@@ -124,15 +117,6 @@ class EpisodeCollector(BaseCallback):
         return out
 
 
-def episode_means(episodes: list[dict], keys: list[str]) -> dict[str, float]:
-    out = {}
-    for k in keys:
-        v = np.array([float(e[k]) for e in episodes if k in e], float)
-        v = v[np.isfinite(v)]
-        out[k] = float(v.mean()) if len(v) else None
-    return out
-
-
 def stage_for(iteration: int, curriculum) -> int:
     """The curriculum stage (0-based) that iteration `iteration` (0-based) belongs to."""
     if curriculum is None:
@@ -154,27 +138,6 @@ def log_stage_switch(run: Path, iteration: int, timesteps: int, old: int, new: i
         w.writerow([iteration, timesteps, old + 1, new + 1, reason])
 
 
-def policy_task(task: dict) -> dict:
-    """What a policy file records of its task (from `task_config_dict`): the fields that shape its spaces,
-    the episode length, the liquid and fill it was trained on."""
-    from train.policy_io import SPACE_KEYS
-
-    return {"episode_seconds": task["episode_seconds"], "trained_liquid": task["liquid"], "fill": task["fill"],
-            **{k: task[k] for k in SPACE_KEYS}}
-
-
-def export_to(path: Path, model, vec, task: dict, meta: dict | None = None) -> Path:
-    """The policy file of an SB3 model and its VecNormalize."""
-    from train.policy_io import export_policy
-
-    return export_policy(path, model.policy, vec.obs_rms.mean, vec.obs_rms.var, clip_obs=vec.clip_obs,
-                         epsilon=vec.epsilon, task=policy_task(task), meta=meta)
-
-
-def export(run: Path, model, vec, cfg, name: str = "policy.pt", meta: dict | None = None) -> Path:
-    return export_to(run / name, model, vec, task_config_dict(cfg), meta)
-
-
 def render_video(run: Path, model, vec, cfg, iteration: int, args, say) -> None:
     """An episode of the current (deterministic) policy in the training liquid, as RUN/videos/iter_N/*.mp4."""
     from viz import render
@@ -193,74 +156,6 @@ def render_video(run: Path, model, vec, cfg, iteration: int, args, say) -> None:
     finally:
         path.unlink(missing_ok=True)
     say(f"[ppo] iteration {iteration}: video in {out}")
-
-
-def best_score(episodes: list[dict]) -> tuple[float, float] | None:
-    """How a checkpoint's episodes rank for policy_best.pt: mean transfer efficiency (the paper's headline
-    metric, the same scale in every curriculum stage), ties broken by mean return; None without episodes."""
-    m = episode_means(episodes, ["transfer_efficiency", "episode_return"])
-    if m["episode_return"] is None:
-        return None
-    return round(m["transfer_efficiency"] or 0.0, 3), round(m["episode_return"], 3)
-
-
-def save_checkpoint(run: Path, model, vec, sched, cfg, iteration: int, wall: float, stage: int,
-                    best: dict | None = None) -> Path:
-    ck = run / "checkpoints" / f"iter_{iteration:06d}"
-    tmp = ck.with_name(ck.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    model.save(tmp / "model.zip")
-    vec.save(str(tmp / "vecnormalize.pkl"))
-    (tmp / "state.json").write_text(json.dumps({"iteration": iteration, "timesteps": int(model.num_timesteps),
-                                                "lr": sched.lr, "wall_s": wall, "stage": stage, "best": best}))
-    shutil.rmtree(ck, ignore_errors=True)
-    tmp.rename(ck)
-    export(run, model, vec, cfg, meta={"iteration": iteration, "timesteps": int(model.num_timesteps)})
-    return ck
-
-
-def latest_checkpoint(run: Path) -> Path:
-    cks = sorted(p for p in (run / "checkpoints").glob("iter_*") if p.is_dir() and not p.name.endswith(".tmp"))
-    if not cks:
-        raise CheckpointError(f"{run} has no checkpoint to resume from (checkpoints/iter_*)")
-    return cks[-1]
-
-
-def load_checkpoint(ck: Path, env, p: TrainPreset, device: str = "cpu"):
-    """The model, VecNormalize, schedule and state of checkpoint folder `ck`, checked against `env`."""
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from dexpour_ti.task.sb3 import SB3VecEnv
-    from train.adaptive_lr import AdaptiveLR
-
-    for f in ("model.zip", "vecnormalize.pkl", "state.json"):
-        if not (ck / f).is_file():
-            raise CheckpointError(f"checkpoint {ck} is incomplete: {f} is missing")
-    try:
-        state = json.loads((ck / "state.json").read_text())
-        iteration, lr = int(state["iteration"]), float(state["lr"])
-    except Exception as e:  # noqa: BLE001
-        raise CheckpointError(f"checkpoint {ck}: state.json is damaged ({type(e).__name__}: {e})") from None
-    venv = SB3VecEnv(env)
-    try:
-        vec = VecNormalize.load(str(ck / "vecnormalize.pkl"), venv)
-    except Exception as e:  # noqa: BLE001
-        raise CheckpointError(f"checkpoint {ck}: vecnormalize.pkl is damaged or made for another env "
-                              f"({type(e).__name__}: {str(e)[:200]})") from None
-    sched = AdaptiveLR(lr=lr, target=p.ppo.kl_target)
-    try:
-        model = PPO.load(ck / "model.zip", env=vec, device=device, custom_objects={"learning_rate": sched,
-                                                                                 "lr_schedule": sched})
-    except Exception as e:  # noqa: BLE001
-        raise CheckpointError(f"checkpoint {ck}: model.zip is damaged or does not fit this env "
-                              f"({type(e).__name__}: {str(e)[:300]})") from None
-    expected = iteration * p.ppo.n_steps * env.num_envs
-    if model.num_timesteps != expected:
-        raise CheckpointError(f"checkpoint {ck}: {model.num_timesteps} timesteps, but iteration {iteration} at "
-                              f"{env.num_envs} envs means {expected}")
-    return model, vec, sched, state
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -287,7 +182,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="joint: relative targets for the 23 joints (the paper); palm: 6 palm pose deltas solved "
                         "to the arm by IK + 16 finger targets (task space; not in the paper)")
     p.add_argument("--grasp-shaping", default="mu", choices=("mu", "lambda"),
-                   help="the gate of the grasp's shaping terms (hand and fingertip distances, link contacts): "
+                   help="the gate of the grasp's shaping terms (fingertip distances, link contacts): "
                         "mu, the paper's (all four fingers on the mug), or lambda (the hand near the mug: a "
                         "dense path from the approach to the grasp; not in the paper)")
     p.add_argument("--curriculum-by", default="iterations", choices=ADVANCE_RULES,

@@ -64,7 +64,7 @@ PRESETS: dict[str, TrainPreset] = {
                          checkpoint_every=500),
     # what 2 CPU cores train in about 2 hours (measured ~2.2-2.4 s per iteration at 64 envs)
     "cpu": TrainPreset(name="cpu", num_envs=64, iterations=3000, stage_until=(750, 1500, 3000), checkpoint_every=100),
-    # `make train`: about 10 minutes on 2 cores, to see the whole pipeline work
+    # `make train` / `make train-pure`: minutes on 2 cores, to see the whole pipeline work
     "quick": TrainPreset(name="quick", num_envs=16, iterations=250, stage_until=(60, 120, 250), checkpoint_every=50),
     # the test suite's smoke runs
     "smoke": TrainPreset(name="smoke", num_envs=2, iterations=2, stage_until=(1, 2, 2), checkpoint_every=1),

@@ -44,7 +44,7 @@ class Gates:
     pour pose over the bowl, before it tilts (measured to the rim centre itself, rho fired only with the
     mug tipped far past the 45 deg where r_tilt peaks, and r_tilt was never earned)."""
     grasp_shaping: str = "mu"
-    """Which gate switches on the grasp's shaping terms (r_hand_cup_dist, r_finger_cup_dist, r_contact):
+    """Which gate switches on the grasp's shaping terms (r_finger_cup_dist, r_contact):
     "mu", the paper's Eq. 7 (with r_grasp, once four fingers touch: nothing rewards the fingers'
     way to the mug wall); "lambda", once the hand is within d_approach and the mug stands upright (a
     dense path from the approach to the grasp; not in the paper; a mug knocked over earns nothing).

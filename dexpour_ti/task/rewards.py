@@ -59,6 +59,9 @@ def dist_cup_target(s: RewardState) -> np.ndarray:
     return _norm(s.opening - s.target)
 
 
+LAMBDA_SHAPING_TERMS = ("r_finger_cup_dist", "r_contact")
+"""The grasp terms Gates.grasp_shaping = "lambda" moves under lambda (r_hand_cup_dist stays under mu: it
+pulls the palm to the mug's axis, into the mug, and before the grasp that pushes the mug over)."""
 UPRIGHT_TILT_DEG = 60.0
 """[deg] A mug tilted further from vertical is not upright (metrics: grasp success, fallen; the lambda
 grasp shaping)."""
@@ -192,7 +195,7 @@ def term_gate(g: dict[str, np.ndarray], c: TaskConfig, upright: np.ndarray) -> d
     for t in STAGE_TERMS[2] + ("r_lift",):
         out[t] = g["mu"].astype(np.float64)
     if c.gates.grasp_shaping == "lambda":
-        for t in ("r_hand_cup_dist", "r_finger_cup_dist", "r_contact"):
+        for t in LAMBDA_SHAPING_TERMS:
             out[t] = (g["lambda"] & upright).astype(np.float64)
     for t in ("r_cup_dist", "p_tilt"):
         out[t] = g["v"].astype(np.float64)

@@ -150,9 +150,10 @@ def test_grasp_shaping_gate():
     assert paper.gates["lambda"][0] and not paper.gates["mu"][0]
     for t in STAGE_TERMS[2] + ("r_lift",):
         assert paper.weighted[t][0] == 0.0
-    for t in ("r_hand_cup_dist", "r_finger_cup_dist", "r_contact"):
+    for t in ("r_finger_cup_dist", "r_contact"):
         assert dense.weighted[t][0] == pytest.approx(DEFAULT_WEIGHTS[t] * dense.raw[t][0]) and dense.raw[t][0] > 0
-    assert dense.weighted["r_grasp"][0] == 0.0 and dense.weighted["r_lift"][0] == 0.0
+    for t in ("r_hand_cup_dist", "r_grasp", "r_lift"):  # the palm's pull to the axis waits for the grasp
+        assert dense.weighted[t][0] == 0.0
     lying = rewards.compute(state(finger_touch=np.array([[True, True, True, False]]), link_contacts=np.array([5]),
                                   mug_axis=np.array([[1.0, 0.0, 0.0]]), palm=np.array([[0.64, 0.0, 0.05]])),
                             replace(CFG, gates=Gates(grasp_shaping="lambda")))
