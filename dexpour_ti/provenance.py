@@ -4,6 +4,7 @@ behaviour the numbers depend on."""
 
 from __future__ import annotations
 
+import os
 import platform
 import subprocess
 from importlib import metadata
@@ -14,7 +15,10 @@ PACKAGES = ("taichi", "torch", "stable-baselines3", "gymnasium", "numpy", "pin")
 
 
 def git_commit() -> str | None:
-    """The checkout's commit (with "+dirty" if tracked files changed), or None outside a git checkout."""
+    """The checkout's commit (with "+dirty" if tracked files changed); outside a git checkout (a copy of
+    the tree, an installed package) the DEXPOUR_COMMIT environment variable, else None."""
+    if not (ROOT / ".git").exists():
+        return os.environ.get("DEXPOUR_COMMIT") or None
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, timeout=10,
                               check=True).stdout.strip()
