@@ -3,7 +3,8 @@
     python viz/plot_ablation.py runs/ablation.csv --out runs/ablation.png
 
 TABLE.csv has one row per configuration and the columns config, transfer_efficiency, align_success,
-grasp_success (fractions in [0, 1]) and rmse_cup_acc [m/s^2]; empty cells are drawn as missing.
+grasp_success (fractions in [0, 1]) and rmse_cup_acc [m/s^2]; empty cells are drawn as missing. Columns
+NAME_std (the spread over seeds, train/ablate.py) are drawn as error bars.
 The three rates share the left panel, the cup's RMSE acceleration (other units) is on the right.
 """
 
@@ -45,7 +46,11 @@ def read_table(path: str | Path) -> tuple[list[str], dict[str, np.ndarray]]:
         except ValueError:
             return math.nan
 
-    return [r["config"] for r in rows], {c: np.array([num(r[c]) for r in rows]) for c in COLUMNS[1:]}
+    cols = {c: np.array([num(r[c]) for r in rows]) for c in COLUMNS[1:]}
+    for c in COLUMNS[1:]:  # the spread over seeds, when the table has one (train/ablate.py)
+        if f"{c}_std" in rows[0]:
+            cols[f"{c}_std"] = np.array([num(r[f"{c}_std"]) for r in rows])
+    return [r["config"] for r in rows], cols
 
 
 def plot(table: str | Path, out: Path) -> list[Path]:
@@ -58,7 +63,9 @@ def plot(table: str | Path, out: Path) -> list[Path]:
     width = 0.8 / len(RATES)
     for k, (key, label) in enumerate(RATES):
         y = cols[key] * 100.0
-        bars = ax.bar(x + (k - (len(RATES) - 1) / 2) * width, np.nan_to_num(y), width, label=label)
+        err = cols.get(f"{key}_std")
+        bars = ax.bar(x + (k - (len(RATES) - 1) / 2) * width, np.nan_to_num(y), width, label=label,
+                      yerr=None if err is None else np.nan_to_num(err * 100.0), capsize=2)
         for b, v in zip(bars, y):
             ax.text(b.get_x() + b.get_width() / 2, (v if np.isfinite(v) else 0.0) + 1,
                     f"{v:.0f}" if np.isfinite(v) else "n/a", ha="center", va="bottom", fontsize=7)

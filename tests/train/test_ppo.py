@@ -228,21 +228,6 @@ def test_eval_cli_writes_json_and_video(run1, tmp_path):
     assert list((tmp_path / "video").glob("*.mp4")) and len(list((tmp_path / "video").glob("frame_*.png"))) >= 3
 
 
-def test_ablate_smoke(tmp_path):
-    """One preset through the whole study: train (subprocess), evaluate in fluid, table and chart."""
-    from train import ablate
-
-    out = tmp_path / "abl"
-    assert ablate.main(["--preset", "smoke", "--iterations", "1", "--configs", "goal_only", "--eval-episodes", "1",
-                        "--eval-num-envs", "1", "--fill", "0.2", "--episode-seconds", "0.2", "--out", str(out)]) == 0
-    with open(out / "table.csv") as f:
-        rows = list(csv.DictReader(f))
-    assert [r["config"] for r in rows] == ["goal_only"] and rows[0]["paper_config"] == "7"
-    assert rows[0]["iterations"] == "1" and rows[0]["transfer_efficiency"] != ""
-    assert "| 7 | goal_only |" in (out / "table.md").read_text()
-    assert (out / "table.png").is_file()
-
-
 def test_a_run_folder_is_not_overwritten_by_accident(run1, tmp_path):
     import shutil
 

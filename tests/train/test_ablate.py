@@ -1,0 +1,50 @@
+"""The ablation sweep on a local Ray: a bad configuration is refused before Ray or any folder starts; two
+configurations x one seed at a tiny budget make the table files (markdown, CSV with the paper's numbers,
+per-run CSV, chart); started again after an interruption, the sweep keeps the finished run and only
+evaluates the one that was trained but not evaluated."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from train import ablate
+
+TINY = ["--preset", "smoke", "--iterations", "1", "--seeds", "0", "--eval-episodes", "1", "--eval-num-envs", "1",
+        "--fill", "0.2", "--episode-seconds", "0.2", "--cpus-per-run", "1"]
+
+
+def test_bad_configuration_is_refused_before_anything_starts(tmp_path):
+    out = tmp_path / "abl"
+    with pytest.raises(SystemExit) as e:
+        ablate.main([*TINY, "--configs", "full,stages_12", "--out", str(out)])
+    assert e.value.code == 2 and not out.exists()
+    with pytest.raises(SystemExit):
+        ablate.main([*TINY, "--configs", "full", "--seeds", "a,b", "--out", str(out)])
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_sweep_makes_the_table_and_resumes(tmp_path):
+    out = tmp_path / "abl"
+    args = [*TINY, "--configs", "goal_only,stages_234", "--out", str(out)]
+    assert ablate.main(args) == 0
+    with open(out / "table.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["config"] for r in rows] == ["goal_only", "stages_234"]
+    assert [r["paper_config"] for r in rows] == ["7", "6"] and rows[0]["seeds"] == "1"
+    assert rows[0]["transfer_efficiency"] != "" and rows[0]["paper_transfer_efficiency"] == "0.0"
+    assert "| 7 | goal_only | 1 |" in (out / "table.md").read_text() and (out / "table.png").is_file()
+    with open(out / "runs.csv") as f:
+        assert len(list(csv.DictReader(f))) == 2
+    kept = out / "goal_only" / "seed_0" / "result.json"
+    kept_time = kept.stat().st_mtime_ns
+    # interrupted after stages_234 trained, before its evaluation finished
+    (out / "stages_234" / "seed_0" / "result.json").unlink()
+    (out / "stages_234" / "seed_0" / "eval.json").unlink()
+    trained_rows = (out / "stages_234" / "seed_0" / "progress.csv").read_text()
+    assert ablate.main(args) == 0
+    assert kept.stat().st_mtime_ns == kept_time  # the finished run was left alone
+    assert (out / "stages_234" / "seed_0" / "result.json").is_file()  # evaluated now
+    assert (out / "stages_234" / "seed_0" / "progress.csv").read_text() == trained_rows  # not trained again
