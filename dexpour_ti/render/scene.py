@@ -64,6 +64,18 @@ class FrameState:
     """Contact radius of a particle [m]."""
 
 
+READBACK_DRAWS = 6
+"""Most draws of one frame until its read-back settles (SceneRenderer.render)."""
+
+
+def _frame_key(state: FrameState, camera) -> int:
+    """A hash of what a frame shows (to tell a stale read-back from a scene that did not change)."""
+    parts = [repr(camera), state.fluid, state.particle_radius]
+    for a in (state.link_pos, state.link_rot, state.mug_pos, state.mug_quat, state.bowl_xy, state.particles):
+        parts.append(None if a is None else np.ascontiguousarray(a).tobytes())
+    return hash(tuple(parts))
+
+
 def frame_state(world: World, robot: RobotInWorld | None, env_index: int = 0) -> FrameState:
     """Read env `env_index` of `world` (and the robot's FK; None: no robot drawn) into a FrameState."""
     if not 0 <= env_index < world.num_envs:
@@ -267,6 +279,8 @@ class SceneRenderer:
         self._bowl_f = self._upload(self._bowl)
         self._floor_f = self._upload(floor_mesh())
         self._particles = None
+        self._last_key, self._last_image = None, None
+        self.unsettled_reads = 0  # renders whose read-back needed more than two draws
         self._ensure_particles(max_particles)
 
     # ---------------------------------------------------------------- buffers
@@ -292,10 +306,25 @@ class SceneRenderer:
     def render(self, state: FrameState, camera: str | CameraPose = "side") -> np.ndarray:
         """Draw `state` seen by `camera` (a preset name or a CameraPose): (H, W, 3) uint8, row 0 at the top.
 
-        Drawn and read back twice: late in the full test suite the offscreen read-back returned the
-        previous frame (cause not found; lavapipe, Taichi 1.7). The second read is right in both cases."""
-        self._draw(state, camera)
-        return self._draw(state, camera)
+        The offscreen read-back (lavapipe, Taichi 1.7) now and then returns an earlier frame or a frame
+        not finished: a frame is drawn until two reads in a row agree; if they equal the last frame
+        returned for another scene or camera (an earlier frame, or a change too small to see), three
+        must (max READBACK_DRAWS draws). Renders in which a read disagreed with the frame returned
+        are counted in `unsettled_reads`."""
+        key = _frame_key(state, camera)
+        reads = [self._draw(state, camera)]
+        while len(reads) < READBACK_DRAWS:
+            reads.append(self._draw(state, camera))
+            if np.array_equal(reads[-1], reads[-2]):
+                like_last = (key != self._last_key and self._last_image is not None
+                             and np.array_equal(reads[-1], self._last_image))
+                if not like_last or (len(reads) >= 3 and np.array_equal(reads[-3], reads[-1])):
+                    break
+        img = reads[-1]
+        if any(not np.array_equal(r, img) for r in reads):
+            self.unsettled_reads += 1
+        self._last_key, self._last_image = key, img
+        return img
 
     def _draw(self, state: FrameState, camera: str | CameraPose) -> np.ndarray:
         from dexpour_ti.physics.scene import quat_to_matrix
