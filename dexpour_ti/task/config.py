@@ -13,17 +13,46 @@ from dexpour_ti.physics.config import Liquid
 from dexpour_ti.robot import constants
 from dexpour_ti.robot.pour_scene import BOWL_NOMINAL_XY
 
-#: The reward terms of Section III-A by stage, plus the curriculum's motion penalties and the goal
-#: reward of the "goal only" ablation. Names are the paper's.
-STAGE_TERMS: dict[int, tuple[str, ...]] = {
-    1: ("p_hand_cup_dist", "p_height_dist", "p_inter_finger"),
-    2: ("r_hand_cup_dist", "r_finger_cup_dist", "r_contact", "r_grasp"),
-    3: ("r_lift", "r_cup_dist", "p_tilt"),
-    4: ("r_tilt", "r_align"),
-}
-MOTION_TERMS: tuple[str, ...] = ("p_cup_lin_acc", "p_cup_lin_vel", "p_cup_ang_vel")
-GOAL_TERMS: tuple[str, ...] = ("r_goal",)
-TERM_NAMES: tuple[str, ...] = tuple(t for s in sorted(STAGE_TERMS) for t in STAGE_TERMS[s]) + MOTION_TERMS + GOAL_TERMS
+@dataclass(frozen=True)
+class RewardTerm:
+    """One term of the reward: its name (the paper's; the function of that name in task/rewards.py), the
+    stage it belongs to (Fig. 3; 0: the curriculum's motion penalties, 5: the goal-only ablation's
+    reward), the gate that multiplies it, and its default weight."""
+
+    name: str
+    stage: int
+    gate: str
+    """"not_lambda" (1 - lambda), "mu", "v", "rho" or "always"."""
+    weight: float
+
+
+#: Every reward term, in the order they are summed and logged (docs/task.md gives each formula and the
+#: weights' reasoning: r_lift is "a high multiple", penalties small). r_lift is stage 3's but, as in
+#: the paper's reward (Eq. 7: mu x r_lift), gated by mu.
+REWARD_TERMS: tuple[RewardTerm, ...] = (
+    RewardTerm("p_hand_cup_dist", 1, "not_lambda", 1.0),
+    RewardTerm("p_height_dist", 1, "not_lambda", 1.0),
+    RewardTerm("p_inter_finger", 1, "not_lambda", 1.0),
+    RewardTerm("r_hand_cup_dist", 2, "mu", 1.0),
+    RewardTerm("r_finger_cup_dist", 2, "mu", 1.0),
+    RewardTerm("r_contact", 2, "mu", 0.1),
+    RewardTerm("r_grasp", 2, "mu", 2.0),
+    RewardTerm("r_lift", 3, "mu", 20.0),
+    RewardTerm("r_cup_dist", 3, "v", 2.0),
+    RewardTerm("p_tilt", 3, "v", 1.0),
+    RewardTerm("r_tilt", 4, "rho", 2.0),
+    RewardTerm("r_align", 4, "rho", 2.0),
+    RewardTerm("p_cup_lin_acc", 0, "always", 0.0),
+    RewardTerm("p_cup_lin_vel", 0, "always", 0.0),
+    RewardTerm("p_cup_ang_vel", 0, "always", 0.0),
+    RewardTerm("r_goal", 5, "always", 0.0),
+)
+#: Derived from REWARD_TERMS: the paper's four stages' terms, the curriculum's motion penalties, the goal
+#: reward, every name in order.
+STAGE_TERMS: dict[int, tuple[str, ...]] = {s: tuple(t.name for t in REWARD_TERMS if t.stage == s) for s in (1, 2, 3, 4)}
+MOTION_TERMS: tuple[str, ...] = tuple(t.name for t in REWARD_TERMS if t.stage == 0)
+GOAL_TERMS: tuple[str, ...] = tuple(t.name for t in REWARD_TERMS if t.stage == 5)
+TERM_NAMES: tuple[str, ...] = tuple(t.name for t in REWARD_TERMS)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -73,25 +102,8 @@ class RewardShape:
     """r_tilt = exp(-((tilt - peak) / width)^2)."""
 
 
-#: Default weights (docs/task.md gives the reasoning: r_lift is "a high multiple", penalties small).
-DEFAULT_WEIGHTS: dict[str, float] = {
-    "p_hand_cup_dist": 1.0,
-    "p_height_dist": 1.0,
-    "p_inter_finger": 1.0,
-    "r_hand_cup_dist": 1.0,
-    "r_finger_cup_dist": 1.0,
-    "r_contact": 0.1,
-    "r_grasp": 2.0,
-    "r_lift": 20.0,
-    "r_cup_dist": 2.0,
-    "p_tilt": 1.0,
-    "r_tilt": 2.0,
-    "r_align": 2.0,
-    "p_cup_lin_acc": 0.0,
-    "p_cup_lin_vel": 0.0,
-    "p_cup_ang_vel": 0.0,
-    "r_goal": 0.0,
-}
+#: Default weights (REWARD_TERMS).
+DEFAULT_WEIGHTS: dict[str, float] = {t.name: t.weight for t in REWARD_TERMS}
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dexpour_ti.task.config import GOAL_TERMS, MOTION_TERMS, STAGE_TERMS, TERM_NAMES, TaskConfig
+from dexpour_ti.task.config import REWARD_TERMS, TERM_NAMES, TaskConfig
 
 
 @dataclass(frozen=True)
@@ -186,23 +186,14 @@ def gates(s: RewardState, c: TaskConfig) -> dict[str, np.ndarray]:
 
 
 def term_gate(g: dict[str, np.ndarray], c: TaskConfig, upright: np.ndarray) -> dict[str, np.ndarray]:
-    """The gate (0/1, float) that multiplies each term in Fig. 3 (the grasp's shaping terms: see
-    Gates.grasp_shaping; `upright`: the mug within UPRIGHT_TILT_DEG of vertical)."""
-    one = np.ones_like(g["lambda"], dtype=np.float64)
-    out = {}
-    for t in STAGE_TERMS[1]:
-        out[t] = 1.0 - g["lambda"]
-    for t in STAGE_TERMS[2] + ("r_lift",):
-        out[t] = g["mu"].astype(np.float64)
+    """The gate (0/1, float) that multiplies each term (REWARD_TERMS' gate; the grasp's shaping terms:
+    see Gates.grasp_shaping; `upright`: the mug within UPRIGHT_TILT_DEG of vertical)."""
+    value = {"not_lambda": 1.0 - g["lambda"], "mu": g["mu"].astype(np.float64), "v": g["v"].astype(np.float64),
+             "rho": g["rho"].astype(np.float64), "always": np.ones_like(g["lambda"], dtype=np.float64)}
+    out = {t.name: value[t.gate] for t in REWARD_TERMS}
     if c.gates.grasp_shaping == "lambda":
         for t in LAMBDA_SHAPING_TERMS:
             out[t] = (g["lambda"] & upright).astype(np.float64)
-    for t in ("r_cup_dist", "p_tilt"):
-        out[t] = g["v"].astype(np.float64)
-    for t in STAGE_TERMS[4]:
-        out[t] = g["rho"].astype(np.float64)
-    for t in MOTION_TERMS + GOAL_TERMS:
-        out[t] = one
     return out
 
 

@@ -192,3 +192,12 @@ def test_unknown_weight_and_mode_refused():
         TaskConfig(action_mode="torque")
     with pytest.raises(ValueError, match="num_spheres"):
         TaskConfig(num_spheres=33)
+
+
+def test_the_term_table_names_a_function_and_a_gate_for_every_term():
+    from dexpour_ti.task.config import REWARD_TERMS
+
+    assert [t.name for t in REWARD_TERMS] == list(TERM_NAMES) and len(set(TERM_NAMES)) == len(TERM_NAMES)
+    for t in REWARD_TERMS:
+        assert callable(getattr(rewards, t.name, None)), t.name
+        assert t.gate in ("not_lambda", "mu", "v", "rho", "always") and t.stage in range(6), t
