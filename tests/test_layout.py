@@ -55,15 +55,14 @@ FOLDERS = ("dexpour_ti", "train", "viz", "bench", "robots")
 
 
 def _module_level_imports(path: Path) -> set[str]:
-    """Imports at module level only (function-level imports are lazy: they run when used)."""
+    """Imports at module level only (function-level imports are lazy: they run when used; imports under
+    `if TYPE_CHECKING:` or any other block are not looked at)."""
     names = set()
     for node in ast.parse(path.read_text()).body:
         if isinstance(node, ast.Import):
             names |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module:
             names.add(node.module)
-        elif isinstance(node, ast.If):  # `if TYPE_CHECKING:` blocks are not imports at run time
-            continue
     return names
 
 

@@ -76,19 +76,28 @@ def _frame_key(state: FrameState, camera) -> int:
     return hash(tuple(parts))
 
 
+def frame_states(world: World, robot: RobotInWorld | None, env_ids) -> list[FrameState]:
+    """Read envs `env_ids` of `world` (and the robot's FK; None: no robot drawn) into FrameStates, each
+    simulation array copied to the host once for all of them."""
+    ids = list(env_ids)
+    bad = [i for i in ids if not 0 <= i < world.num_envs]
+    if bad:
+        raise ValueError(f"env_index must be in [0, {world.num_envs}), got {bad}")
+    pos, quat = world.mug_pose()
+    counts = world.num_active_particles()
+    x = world.particle_positions()
+    bowl = world.bowl_pos.to_numpy() if world.has_bowl else None
+    links = (robot.kin.link_positions(), robot.kin.link_rotations()) if robot is not None else (None, None)
+    return [FrameState(
+        link_pos=None if links[0] is None else links[0][i], link_rot=None if links[1] is None else links[1][i],
+        mug_pos=pos[i], mug_quat=quat[i], bowl_xy=None if bowl is None else bowl[i, :2],
+        particles=x[i, : int(counts[i])], fluid=bool(world.fluid_mode), particle_radius=float(world.cfg.particle_radius))
+        for i in ids]
+
+
 def frame_state(world: World, robot: RobotInWorld | None, env_index: int = 0) -> FrameState:
     """Read env `env_index` of `world` (and the robot's FK; None: no robot drawn) into a FrameState."""
-    if not 0 <= env_index < world.num_envs:
-        raise ValueError(f"env_index must be in [0, {world.num_envs}), got {env_index}")
-    pos, quat = world.mug_pose()
-    n = int(world.num_active_particles()[env_index])
-    return FrameState(
-        link_pos=robot.kin.link_positions()[env_index] if robot is not None else None,
-        link_rot=robot.kin.link_rotations()[env_index] if robot is not None else None,
-        mug_pos=pos[env_index], mug_quat=quat[env_index],
-        bowl_xy=world.bowl_pos.to_numpy()[env_index, :2] if world.has_bowl else None,
-        particles=world.particle_positions()[env_index, :n],
-        fluid=bool(world.fluid_mode), particle_radius=float(world.cfg.particle_radius))
+    return frame_states(world, robot, [env_index])[0]
 
 
 # ====================================================================== meshes

@@ -367,10 +367,10 @@ class DexPourVecEnv(VectorEnv):
         (Gymnasium's convention for vector envs); None without a render mode."""
         if self.render_mode is None:
             return None
-        from dexpour_ti.render.scene import frame_state, shared_renderer
+        from dexpour_ti.render.scene import frame_states, shared_renderer
 
         r = shared_renderer(self.mug, self.bowl, self.render_resolution, self.world.capacity)
-        return tuple(r.render(frame_state(self.world, self.robot, i), self.render_camera) for i in range(self.num_envs))
+        return tuple(r.render(st, self.render_camera) for st in frame_states(self.world, self.robot, range(self.num_envs)))
 
     def close_extras(self, **kwargs) -> None:
         pass
