@@ -9,7 +9,8 @@ spilled_fraction, compile_seconds (the first step, reported apart from the timed
 --scene robot (the robot + mug + contents + bowl under random joint targets) also dof, kernel
 launches per control step, the coupling's counted limits (joints a contact pushed onto a stop,
 overlaps deeper than one iteration may resolve, robot-mug friction-cone clamps; summed over envs at
-every 10th step), and the deepest robot sphere in the mug's solid and in the floor (each env's worst
+every 10th step), the 23 x 23 factors per env and control step (mean over the same steps), and the
+deepest robot sphere in the mug's solid and in the floor (each env's worst
 over the run, checked every 10 steps: p99 and max over envs, mm).
 --profile prints Taichi's kernel profile to stderr and adds the ten costliest kernels to the JSON.
 In fluid mode K sets the particle spacing so that a 70 % fill holds >= K particles; in proxy mode
@@ -112,6 +113,7 @@ def main(argv: list[str] | None = None) -> None:
     clamps: dict[str, int] = {}
     depth_mug = np.full(args.num_envs, -np.inf)
     depth_floor = np.full(args.num_envs, -np.inf)
+    factors, samples = 0, 0
     t0 = time.perf_counter()
     for k in range(1, steps):
         advance(k)
@@ -124,6 +126,7 @@ def main(argv: list[str] | None = None) -> None:
 
             floor, mug = sphere_depths(sc.robot)
             depth_floor, depth_mug = np.maximum(depth_floor, floor.max(axis=1)), np.maximum(depth_mug, mug.max(axis=1))
+            factors, samples = factors + int(sc.robot.factorisation_count().sum()), samples + 1
     ti.sync()
     wall = time.perf_counter() - t0
     from dexpour_ti.physics.accounting import LiquidAccounting
@@ -152,6 +155,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.scene == "robot":
         out["dof"] = 23
         out["kernel_launches_per_step"] = launches
+        out["factorisations_per_env_step"] = round(factors / (samples * args.num_envs), 2)
         for name, d in (("mug", depth_mug), ("floor", depth_floor)):
             out[f"depth_{name}_mm_p99"] = round(float(np.percentile(d, 99)) * 1e3, 3)
             out[f"depth_{name}_mm_max"] = round(float(d.max()) * 1e3, 3)

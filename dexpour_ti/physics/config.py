@@ -214,7 +214,13 @@ class CouplerConfig:
     """A mug held by a static shape (normal n_f) gives way to a sphere's push (normal n) only in the
     support's plane: pinned within the support's friction cone, else mobility w (1 - (n . n_f)^2);
     the supports take the rest of the reaction, so a pinned mug stops the sphere."""
+    mass_matrix_substeps: int = 16
+    """Substeps between evaluations of the robot's mass matrix M(q) and the factors of its implicit
+    systems (16: once per control step); in between, an env is factored again only where a drive's
+    effort limit or a stop's lock starts or stops binding. 1: every substep."""
 
     def __post_init__(self) -> None:
         if self.max_depenetration_speed <= 0 or self.friction_anchor_margin < 0:
             raise ValueError("need max_depenetration_speed > 0 and friction_anchor_margin >= 0")
+        if self.mass_matrix_substeps < 1:
+            raise ValueError(f"mass_matrix_substeps must be >= 1, got {self.mass_matrix_substeps}")

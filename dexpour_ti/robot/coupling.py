@@ -84,6 +84,10 @@ class RobotInWorld:
         self.arm_minv = ti.field(ti.f64, shape=(B, A, A))  # the arm's block's inverse (the hand locked to the palm)
         self.arm_e = ti.field(ti.f64, shape=(B, A))
         self.a_full = ti.field(ti.f64, shape=(B, D, D))  # the implicit system with the stops' locks, factored
+        self.a_locked = ti.field(ti.i32, shape=B)  # a_full's key: its locked joints (bits),
+        self.a_explicit = ti.field(ti.i32, shape=B)  # its explicit drives (bits),
+        self.a_valid = ti.field(ti.i32, shape=B)  # and whether it is of the current M
+        self.a_fresh = ti.field(ti.i32, shape=B)  # a_full factored in this substep (its blocks' inverses follow)
         self.arm_x = ti.field(ti.f64, shape=(B, A))
         self.work = ti.field(ti.f64, shape=(B, D))
         self.jn = ti.field(ti.f64, shape=(B, D))
@@ -187,7 +191,7 @@ class RobotInWorld:
         articulation's step built it: a drive at its effort limit pushes with a constant torque and adds
         no stiffness or damping (only the joint's own damping and armature stay)."""
         d = self.dyn.armature[i] + h * self.dyn.damping[i]
-        if ti.abs(self.dyn.applied[i_env, i]) < self.dyn.effort[i]:
+        if (self.dyn.factor_explicit[i_env] >> i) & 1 == 0:
             d += h * self.dyn.kd[i] + h * h * self.dyn.kp[i]
         return d
 
@@ -198,7 +202,7 @@ class RobotInWorld:
             self.contacts.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
 
     @ti.kernel
-    def _kernel_inverse_masses(self, h: ti.f64):
+    def _kernel_inverse_masses(self, h: ti.f64, reuse: ti.i32):
         """The implicit system's factor and the effective inverse masses of the spheres the broad phase
         listed (of envs that listed any).
 
@@ -207,17 +211,34 @@ class RobotInWorld:
         arm's 7 x 7 (M_aa with the hand locked to the palm: L's leading block is its factor) and each
         finger's 4 x 4 (its base held). An arm or palm sphere gets the arm's part, a finger sphere both
         parts; the base link (bolted to the floor) none. W only shares each correction between a sphere
-        and the other side within an iteration; where the sphere then stands comes from A's factor."""
+        and the other side within an iteration; where the sphere then stands comes from A's factor.
+        With reuse, an env whose locks and explicit drives are those of its last factor (of the same M)
+        keeps it and its blocks' inverses; the Jacobians and W are always of the current pose."""
         NA = ti.static(constants.NUM_ARM_DOF)
         D = ti.static(self.dyn.dof)
         for i_env in range(self.num_envs):
+            self.a_fresh[i_env] = 0
+            if reuse == 0:
+                self.a_valid[i_env] = 0
             if self.contacts.rs_listed_count[i_env] == 0:
                 continue
+            locked = 0
+            for i in range(D):
+                if self._func_held_by_stop(i_env, i):
+                    locked |= 1 << i
+            explicit = self.dyn.factor_explicit[i_env]
+            if self.a_valid[i_env] == 1 and locked == self.a_locked[i_env] and explicit == self.a_explicit[i_env]:
+                continue
+            self.a_valid[i_env] = 1
+            self.a_locked[i_env] = locked
+            self.a_explicit[i_env] = explicit
+            self.a_fresh[i_env] = 1
+            self.dyn.factorisations[i_env] += 1
             for i, j in ti.ndrange(D, D):
                 self.a_full[i_env, i, j] = self.dyn.M[i_env, i, j]
                 if i == j:
                     self.a_full[i_env, i, j] += self._func_implicit_diag(i_env, i, h)
-                    if self._func_held_by_stop(i_env, i):
+                    if (locked >> i) & 1 == 1:
                         self.a_full[i_env, i, j] += STOP_LOCK
             cholesky_factor(self.a_full, i_env, D)
             for c in range(NA):
@@ -227,7 +248,7 @@ class RobotInWorld:
                 for i in range(NA):
                     self.arm_minv[i_env, i, c] = self.arm_x[i_env, i]
         for i_env, f in ti.ndrange(self.num_envs, 4):
-            if self.contacts.rs_listed_count[i_env] == 0:
+            if self.a_fresh[i_env] == 0:
                 continue
             m = ti.Matrix.zero(ti.f64, 4, 4)
             for a in ti.static(range(4)):
@@ -239,7 +260,7 @@ class RobotInWorld:
                         m[a, b] += self._func_implicit_diag(i_env, i, h)
                         # a joint resting on its stop does not give way to a push (the stop holds it, as
                         # the thumb's post does): locked in W by a stiffness that dwarfs the link's inertia
-                        if self._func_held_by_stop(i_env, i):
+                        if (self.a_locked[i_env] >> i) & 1 == 1:
                             m[a, b] += STOP_LOCK
             self.finger_minv[i_env, f] = m.inverse()
         for i_env, k_listed in ti.ndrange(self.num_envs, self.num_spheres):
@@ -325,10 +346,11 @@ class RobotInWorld:
         world.begin_step()
         contacts.begin_step()
         for k in range(world.cfg.substeps):
+            refresh = k % contacts.cfg.mass_matrix_substeps == 0
             world.predict(k)
-            self._articulation_step()
+            self._articulation_step(refresh)
             contacts.broad_phase()
-            self._kernel_inverse_masses(h)
+            self._kernel_inverse_masses(h, 0 if refresh else 1)
             world.build_neighbours()
             for _ in range(world.iterations):
                 contacts.iterate(world.solve_liquid())
@@ -343,6 +365,7 @@ class RobotInWorld:
         device: no host round-trip per step)."""
         self.limit_clamps.fill(0)
         self.dyn.velocity_clamped.fill(0)
+        self.dyn.factorisations.fill(0)
         self.tau_contact.fill(0)
         self.tau_drive.fill(0)
         if self.gravity_compensation:
@@ -352,10 +375,10 @@ class RobotInWorld:
             self.dyn.tau_ff.fill(0)
             self.kin._kernel_forward()
 
-    def _articulation_step(self) -> None:
+    def _articulation_step(self, mass_matrix: bool) -> None:
         """The articulation's implicit step from the current kinematics (the previous substep's, or the
-        step's first forward pass), then the spheres' centres from the new pose."""
-        self.dyn.step(self.h, forward=False)
+        step's first forward pass), M(q) evaluated anew or kept, then the spheres' centres from the new pose."""
+        self.dyn.step(self.h, forward=False, mass_matrix=mass_matrix)
         self.kin._kernel_forward()
         self._kernel_sphere_positions()
 
@@ -389,6 +412,11 @@ class RobotInWorld:
         """Per env: joints a contact impulse would have pushed past a stop (held there instead) over the
         last control step, (num_envs,) int."""
         return self.limit_clamps.to_numpy()
+
+    def factorisation_count(self) -> np.ndarray:
+        """Per env: 23 x 23 factors computed over the last control step (the articulation's implicit
+        step and the contacts' system with the stops' locks), (num_envs,) int: a cost, not a clamp."""
+        return self.dyn.factorisations.to_numpy()
 
     def clamp_counts(self) -> dict[str, np.ndarray]:
         """Every counted clamp of the last control step, per env, (num_envs,) int each: the coupler's

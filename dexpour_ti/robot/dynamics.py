@@ -16,6 +16,8 @@ from dexpour_ti.robot.kinematics import BatchedKinematics, check_joint_array
 from dexpour_ti.robot.model import RobotModel
 
 GRAVITY = (0.0, 0.0, -9.81)
+TORQUE_MODE_BIT = 30
+"""The bit of `factor_explicit` that marks a factor of torque mode (no drive terms at all)."""
 
 
 @ti.func
@@ -104,6 +106,8 @@ class ArticulationDynamics:
         self.tau_ff = ti.field(f64, shape=(B, D))  # feed-forward / external joint torques [N m]
         self.applied = ti.field(f64, shape=(B, D))  # drive torque actually applied at the last step
         self.velocity_clamped = ti.field(ti.i32, shape=B)  # joint-steps held at a velocity limit, until cleared
+        self.factor_explicit = ti.field(ti.i32, shape=B)  # the explicit drives (bits) of A's current factor
+        self.factorisations = ti.field(ti.i32, shape=B)  # factors of A computed, until cleared
         self.omega = ti.Vector.field(3, f64, shape=(B, L))
         self.alpha = ti.Vector.field(3, f64, shape=(B, L))
         self.acc = ti.Vector.field(3, f64, shape=(B, L))
@@ -205,36 +209,47 @@ class ArticulationDynamics:
             field[I] = 0.0
 
     @ti.kernel
-    def _kernel_solve_step(self, h: ti.f64, drive: ti.i32, enforce_limits: ti.i32):
-        """Build the implicit system, Cholesky-solve for qdd, integrate (semi-implicit Euler)."""
+    def _kernel_solve_step(self, h: ti.f64, drive: ti.i32, enforce_limits: ti.i32, reuse: ti.i32):
+        """Build the implicit system, Cholesky-solve for qdd, integrate (semi-implicit Euler). With reuse,
+        an env whose drives are at their effort limits in the same pattern as when A was last factored
+        keeps that factor (M unchanged since): the system is the same matrix."""
         D = ti.static(self.dof)
         for i_env in range(self.num_envs):
+            explicit = 0  # bit i: joint i's drive adds no implicit stiffness or damping (at its effort limit);
+            if drive == 0:  # bit TORQUE_MODE_BIT: torque mode (the joint damping explicit too)
+                explicit = 1 << TORQUE_MODE_BIT
             for i in range(D):
-                for j in range(D):
-                    self.A[i_env, i, j] = self.M[i_env, i, j]
-                kd = ti.cast(0.0, ti.f64)  # implicit damping and stiffness of the drive (drive mode)
-                kp = ti.cast(0.0, ti.f64)
                 tau = self.tau_ff[i_env, i] - self.damping[i] * self.qd[i_env, i]
                 if drive == 1:
                     q, v = self.q[i_env, i], self.qd[i_env, i]
                     pd = self.kp[i] * (self.target[i_env, i] - q - h * v) - self.kd[i] * v
                     lim = self.effort[i]
-                    kd = self.damping[i]
-                    if ti.abs(pd) <= lim:
-                        kd += self.kd[i]
-                        kp = self.kp[i]
-                        self.applied[i_env, i] = pd
-                    else:
+                    if ti.abs(pd) > lim:
                         pd = ti.min(ti.max(pd, -lim), lim)
-                        self.applied[i_env, i] = pd
+                        explicit |= 1 << i
+                    self.applied[i_env, i] = pd
                     tau += pd
                 else:
                     lim = self.effort[i]
                     tau = ti.min(ti.max(self.tau_ff[i_env, i], -lim), lim) - self.damping[i] * self.qd[i_env, i]
                     self.applied[i_env, i] = tau
-                self.A[i_env, i, i] += self.armature[i] + h * kd + h * h * kp
+                    explicit |= 1 << i
                 self.rhs[i_env, i] = tau - self.bias[i_env, i]
-            cholesky_factor(self.A, i_env, D)
+            if reuse == 0 or explicit != self.factor_explicit[i_env]:
+                for i in range(D):
+                    for j in range(D):
+                        self.A[i_env, i, j] = self.M[i_env, i, j]
+                    kd = ti.cast(0.0, ti.f64)  # implicit damping and stiffness of the drive (drive mode)
+                    kp = ti.cast(0.0, ti.f64)
+                    if drive == 1:
+                        kd = self.damping[i]
+                        if (explicit >> i) & 1 == 0:
+                            kd += self.kd[i]
+                            kp = self.kp[i]
+                    self.A[i_env, i, i] += self.armature[i] + h * kd + h * h * kp
+                cholesky_factor(self.A, i_env, D)
+                self.factor_explicit[i_env] = explicit
+                self.factorisations[i_env] += 1
             cholesky_solve(self.A, i_env, self.rhs, self.qdd, D)
             for i in range(D):
                 v = self.qd[i_env, i] + h * self.qdd[i_env, i]
@@ -306,16 +321,19 @@ class ArticulationDynamics:
         self.compute_gravity()
         return self.tau.to_numpy()
 
-    def step(self, h: float, *, drive: bool = True, enforce_limits: bool = True, forward: bool = True) -> None:
+    def step(self, h: float, *, drive: bool = True, enforce_limits: bool = True, forward: bool = True,
+             mass_matrix: bool = True) -> None:
         """Advance by h [s]: PD drives towards the targets (plus feed-forward), or torque mode. A caller
-        whose kinematics are already those of the current q passes forward=False."""
+        whose kinematics are already those of the current q passes forward=False; mass_matrix=False
+        keeps the last step's M (and A's factor where the drives' effort limits bind as they did then)."""
         if forward:
             self.kin._kernel_forward()
-        self._kernel_crba()
+        if mass_matrix:
+            self._kernel_crba()
         self._kernel_zero(self.qdd)
         self._kernel_rnea(self.qdd, 1, 1)
         self.bias.copy_from(self.tau)
-        self._kernel_solve_step(h, int(drive), int(enforce_limits))
+        self._kernel_solve_step(h, int(drive), int(enforce_limits), 0 if mass_matrix else 1)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(q [rad], qd [rad/s]), each (num_envs, 23)."""

@@ -11,6 +11,8 @@ import pytest
 from dexpour_ti.robot import assets, constants
 from dexpour_ti.robot.dynamics import ArticulationDynamics
 
+from .implicit import factor_error, implicit_system
+
 REL_TOL = 1e-6
 
 
@@ -215,3 +217,76 @@ def test_velocity_limits_hold_and_are_counted(robot_model):
         assert np.all(np.abs(qd) <= constants.VELOCITY_LIMIT + 1e-12)
     counts = dyn.velocity_clamp_count()
     assert counts[0] > 0 and counts[1] == 0
+
+
+def test_a_kept_mass_matrix_is_factored_again_only_where_an_effort_limit_changes(robot_model):
+    """mass_matrix=False keeps M and A's factor; an env whose drives reach or leave an effort limit
+    gets A factored again (of the kept M), once per change; in every env L L^T is the system the
+    step solved."""
+    dyn = ArticulationDynamics(robot_model, 2)
+    q0 = np.broadcast_to(constants.HOME_QPOS, (2, constants.DOF)).copy()
+    dyn.set_state(q0)
+    dyn.set_feedforward(dyn.gravity_torques())
+    target = q0.copy()
+    target[:, 7:] = constants.POSITION_UPPER[7:]  # every finger closing at its effort limit
+    dyn.set_targets(target)
+    h = 1.0 / 960.0
+    dyn.step(h)
+    M0 = dyn.M.to_numpy()
+    dyn.factorisations.fill(0)
+    changes, pattern = np.zeros(2, int), dyn.factor_explicit.to_numpy()
+    for k in range(8):
+        if k == 4:  # env 1's fingers reach their targets: their drives leave the effort limit
+            t = target.copy()
+            t[1, 7:] = dyn.state()[0][1, 7:]
+            dyn.set_targets(t)
+        dyn.step(h, mass_matrix=False)
+        now = dyn.factor_explicit.to_numpy()
+        changes += now != pattern
+        pattern = now
+        err = factor_error(dyn.A.to_numpy(), implicit_system(M0, now, h))
+        assert err < 1e-12, (k, err)
+    assert np.array_equal(dyn.M.to_numpy(), M0)  # M kept while the joints moved
+    assert not np.allclose(dyn.mass_matrix(), M0)
+    assert changes[0] == 0 and changes[1] >= 1
+    assert dyn.factorisations.to_numpy().tolist() == changes.tolist()
+
+
+def _pd_run(robot_model, q0, targets, substeps: int, every: int) -> np.ndarray:
+    """Joint positions after each of 60 control steps (1 s) of PD motion with gravity feed-forward,
+    M(q) and A's factor evaluated every `every` substeps; targets (2, B, 23), switched at 0.5 s."""
+    h = 1.0 / 60.0 / substeps
+    dyn = ArticulationDynamics(robot_model, q0.shape[0])
+    dyn.set_state(q0)
+    traj = []
+    for step in range(60):
+        dyn.set_targets(targets[step // 30])
+        dyn.set_feedforward(dyn.gravity_torques())
+        for k in range(substeps):
+            dyn.step(h, mass_matrix=k % every == 0)
+        traj.append(dyn.state()[0])
+    return np.array(traj)
+
+
+def test_mass_matrix_once_per_control_step_against_a_fine_step(robot_model):
+    """The coupled step evaluates M(q) and A's factor once per control step (16 substeps). PD motion
+    towards random targets, 1 s, against the same drives at 128 substeps with M at every one (the
+    dynamics the Pinocchio tests above check): within 20 % of the joint ranges (the task's motions)
+    the kept M adds less than the 16-substep integration's own error on the arm and nothing
+    measurable on the hand; the errors over the full ranges are printed."""
+    rng = np.random.default_rng(3)
+    q0 = np.broadcast_to(constants.HOME_QPOS, (4, constants.DOF)).copy()
+    far = rng.uniform(constants.POSITION_LOWER, constants.POSITION_UPPER, size=(2, 4, constants.DOF))
+    arm = slice(0, constants.NUM_ARM_DOF)
+    hand = slice(constants.NUM_ARM_DOF, constants.DOF)
+    for scale in (1.0, 0.2):
+        targets = q0 + scale * (far - q0)
+        ref = _pd_run(robot_model, q0, targets, 128, 1)
+        every = np.abs(_pd_run(robot_model, q0, targets, 16, 1) - ref)
+        once = np.abs(_pd_run(robot_model, q0, targets, 16, 16) - ref)
+        print(f"targets within {scale:.0%} of the ranges: worst joint error against 128 substeps, "
+              f"M every substep arm {every[:, :, arm].max():.4f} / hand {every[:, :, hand].max():.4f} rad, "
+              f"M once per control step arm {once[:, :, arm].max():.4f} / hand {once[:, :, hand].max():.4f} rad")
+    assert np.abs(ref - q0).max() > 0.3  # it really moved
+    assert once[:, :, arm].max() < 2.0 * every[:, :, arm].max()
+    assert once[:, :, hand].max() < 1.2 * every[:, :, hand].max()

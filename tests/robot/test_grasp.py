@@ -5,8 +5,8 @@ not lift it (nothing attaches the mug to the hand).
 Envs: proxy world env 0 = closing hand, env 1 = open hand (the control); fluid world = closing hand.
 
 Hold quality (bounds: slip of the mug in the palm < 5 mm over the 3 s hold, rotation in the palm
-< 5 deg, tilt from vertical < 5 deg at the end). Measured: proxies slip 1.63 mm, rotation 0.80 deg,
-tilt 3.0 deg, lifted 0.290 m; fluid 0.23 mm, 0.10 deg, 0.8 deg, 0.291 m (README). See docs/physics.md.
+< 5 deg, tilt from vertical < 5 deg at the end). Measured: proxies slip 2.30 mm, rotation 1.14 deg,
+tilt 3.4 deg, lifted 0.292 m; fluid 0.22 mm, 0.10 deg, 0.6 deg, 0.291 m (README). See docs/physics.md.
 No depenetration cap, particle speed cap, PBF correction cap or dropped neighbour in either.
 """
 

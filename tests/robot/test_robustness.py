@@ -9,7 +9,10 @@ import pinocchio as pin
 import pytest
 
 from dexpour_ti.robot import constants, ik
+from dexpour_ti.robot.coupling import STOP_LOCK
 from dexpour_ti.robot.stress import random_target_scene, sphere_depths
+
+from .implicit import factor_error, implicit_system
 
 pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
 
@@ -27,10 +30,26 @@ def test_random_joint_targets_stay_healthy():
             assert not sc.world.blown_up_envs().any(), f"step {k}: envs {np.flatnonzero(sc.world.blown_up_envs())}"
             floor, mug = sphere_depths(sc.robot)
             worst_floor, worst_mug = max(worst_floor, float(floor.max())), max(worst_mug, float(mug.max()))
+        if k % 25 == 0:
+            _assert_kept_factors_are_current(sc.robot)
     print(f"random targets: deepest sphere in the floor {worst_floor * 1e3:.2f} mm, in the mug {worst_mug * 1e3:.2f} mm")
     assert np.all(np.isfinite(sc.world.particle_positions()))
     assert worst_floor < 0.002
     assert worst_mug < 0.002
+
+
+def _assert_kept_factors_are_current(robot):
+    """M is kept over the control step and each system's factor while its drives' effort limits and
+    the stops' locks bind as they did: the factors left after a step are those of the kept M with the
+    last substep's explicit drives and locks (the contacts' only where a sphere was listed)."""
+    dyn, h = robot.dyn, robot.h
+    M = dyn.M.to_numpy()
+    assert factor_error(dyn.A.to_numpy(), implicit_system(M, dyn.factor_explicit.to_numpy(), h)) < 1e-12
+    valid = robot.a_valid.to_numpy() == 1
+    ref = implicit_system(M, robot.a_explicit.to_numpy(), h, robot.a_locked.to_numpy(), STOP_LOCK)
+    assert valid.any()
+    assert factor_error(robot.a_full.to_numpy()[valid], ref[valid]) < 1e-12
+    assert np.all(robot.factorisation_count() < 2 * robot.world.cfg.substeps)  # the factors were kept
 
 
 def test_sphere_depths_measure_overlap_exactly():
