@@ -1,7 +1,7 @@
 """Benchmark of the physics core: the prescribed-tilt pour of a filled mug into the bowl, batched.
 
     python bench/physics.py --liquid {proxy,fluid} --num-envs N --particles K --seconds S
-        [--scene {pour,robot}] --backend taichi-cpu --json OUT
+        [--scene {pour,robot}] [--mass-matrix-substeps M] --backend taichi-cpu --json OUT
 
 Prints (and writes with --json) one JSON object: liquid, num_envs, particles, dt, substeps, sim_seconds,
 wall_seconds, env_steps_per_s, particle_substeps_per_s, peak_rss_mb, poured_fraction,
@@ -9,8 +9,9 @@ spilled_fraction, compile_seconds (the first step, reported apart from the timed
 --scene robot (the robot + mug + contents + bowl under random joint targets) also dof, kernel
 launches per control step, the coupling's counted limits (joints a contact pushed onto a stop,
 overlaps deeper than one iteration may resolve, robot-mug friction-cone clamps; summed over envs at
-every 10th step), the 23 x 23 factors per env and control step (mean over the same steps), and the
-deepest robot sphere in the mug's solid and in the floor (each env's worst
+every 10th step), the substeps between evaluations of the robot's mass matrix and its factors
+(--mass-matrix-substeps, 16: once per control step; 1: every substep), the 23 x 23 factors per env
+and control step (mean over the same steps), and the deepest robot sphere in the mug's solid and in the floor (each env's worst
 over the run, checked every 10 steps: p99 and max over envs, mm).
 --profile prints Taichi's kernel profile to stderr and adds the ten costliest kernels to the JSON.
 In fluid mode K sets the particle spacing so that a 70 % fill holds >= K particles; in proxy mode
@@ -33,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _emit import emit
 
 from dexpour_ti import backend, cli
+from dexpour_ti.physics.config import CouplerConfig
 
 FILL = 0.7
 POUR_ORIGIN = np.array([0.36, 0.0, 0.52])  # mug frame origin during the pour [m]; bowl at (0.5, 0)
@@ -71,11 +73,12 @@ def build(mode: str, num_envs: int, particles: int):
     return sc.world, sc.particles
 
 
-def build_robot(mode: str, num_envs: int, particles: int, seed: int = 0):
+def build_robot(mode: str, num_envs: int, particles: int, seed: int = 0, mass_matrix_substeps: int = 16):
     """The full scene: robot + mug (filled) + bowl, the robot under random joint targets (new every 0.5 s)."""
     from dexpour_ti.robot.stress import random_target_scene
 
-    sc = random_target_scene(num_envs, mode, particles, seed=seed)
+    coupler = CouplerConfig(mass_matrix_substeps=mass_matrix_substeps)
+    sc = random_target_scene(num_envs, mode, particles, seed=seed, coupler=coupler)
     return sc.world, sc.particles, sc.advance, sc
 
 
@@ -87,6 +90,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seconds", type=cli.positive_float, default=3.0, help="simulated seconds")
     parser.add_argument("--scene", choices=("pour", "robot"), default="pour",
                         help="pour: the prescribed tilt; robot: the full scene under random joint targets (seed)")
+    parser.add_argument("--mass-matrix-substeps", type=cli.positive_int, default=CouplerConfig.mass_matrix_substeps,
+                        help="robot scene: substeps between evaluations of the robot's mass matrix and its factors")
     parser.add_argument("--profile", action="store_true", help="Taichi's kernel profiler (slows the run a little)")
     args = cli.parse(parser, argv)
     backend.init_backend(args.backend, kernel_profiler=args.profile)
@@ -94,7 +99,8 @@ def main(argv: list[str] | None = None) -> None:
 
     sc = None
     if args.scene == "robot":
-        world, n, advance, sc = build_robot(args.liquid, args.num_envs, args.particles, args.seed)
+        world, n, advance, sc = build_robot(args.liquid, args.num_envs, args.particles, args.seed,
+                                            args.mass_matrix_substeps)
     else:
         world, n = build(args.liquid, args.num_envs, args.particles)
 
@@ -155,6 +161,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.scene == "robot":
         out["dof"] = 23
         out["kernel_launches_per_step"] = launches
+        out["mass_matrix_substeps"] = args.mass_matrix_substeps
         out["factorisations_per_env_step"] = round(factors / (samples * args.num_envs), 2)
         for name, d in (("mug", depth_mug), ("floor", depth_floor)):
             out[f"depth_{name}_mm_p99"] = round(float(np.percentile(d, 99)) * 1e3, 3)

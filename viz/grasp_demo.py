@@ -2,8 +2,8 @@
 
     python viz/grasp_demo.py --liquid proxy --out runs/grasp
 
-The most complete pipeline of the project today (until the task and the trainer exist): robot
-dynamics coupled to the particle world, the mug lifted by contact friction only.
+The scripted grasp without the task: the robot's dynamics coupled to the particle world, the mug
+lifted by contact friction only.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ import numpy as np
 
 from dexpour_ti.physics import scene
 from dexpour_ti.physics.accounting import LiquidAccounting
-from dexpour_ti.physics.config import BowlGeometry, FluidParams, Liquid, MugGeometry, WorldConfig
+from dexpour_ti.physics.config import BowlGeometry, CouplerConfig, FluidParams, Liquid, MugGeometry, WorldConfig
 from dexpour_ti.physics.world import World
 from dexpour_ti.robot import constants
 from dexpour_ti.robot.coupling import RobotInWorld
@@ -87,10 +87,11 @@ class PourScene:
 def build_scene(num_envs: int, liquid: Liquid | str, *, fill: float = 0.7, num_proxies: int = MAX_PROXIES,
                 proxy_radius: float = 0.01, spacing: float = 0.01, capacity: int | None = None,
                 mug_position=constants.MUG_NOMINAL_POSITION, bowl_xy: tuple[float, float] | None = BOWL_NOMINAL_XY,
-                robot: bool = True, mug: MugGeometry | None = None) -> PourScene:
-    """Robot at home (if `robot`), mug standing at `mug_position` filled to `fill`, bowl at `bowl_xy`
-    (None: no bowl). `capacity`: particles per env to allocate (default: what the fill needs; proxies:
-    MAX_PROXIES, so that an env can be refilled with any count up to it)."""
+                robot: bool = True, mug: MugGeometry | None = None, coupler: CouplerConfig | None = None) -> PourScene:
+    """Robot at home (if `robot`; its contacts configured by `coupler`), mug standing at `mug_position`
+    filled to `fill`, bowl at `bowl_xy` (None: no bowl). `capacity`: particles per env to allocate
+    (default: what the fill needs; proxies: MAX_PROXIES, so that an env can be refilled with any count
+    up to it)."""
     liquid = as_liquid(liquid)
     mug = MugGeometry() if mug is None else mug
     points, mass = liquid_points(mug, liquid, fill, num_proxies=num_proxies, proxy_radius=proxy_radius,
@@ -110,6 +111,6 @@ def build_scene(num_envs: int, liquid: Liquid | str, *, fill: float = 0.7, num_p
     sc = PourScene(world, None, model, points, mass, LiquidAccounting(world))
     sc.place_liquid(None, pos)
     if robot:
-        sc.robot = RobotInWorld(world, model)
+        sc.robot = RobotInWorld(world, model, cfg=coupler)
         sc.robot.reset(np.broadcast_to(constants.HOME_QPOS, (num_envs, constants.DOF)).copy())
     return sc

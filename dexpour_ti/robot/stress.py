@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dexpour_ti.physics import scene
-from dexpour_ti.physics.config import Liquid, MugGeometry
+from dexpour_ti.physics.config import CouplerConfig, Liquid, MugGeometry
 from dexpour_ti.physics.world import World
 from dexpour_ti.robot import constants
 from dexpour_ti.robot.coupling import RobotInWorld
@@ -46,17 +46,17 @@ class RandomTargetScene:
 
 
 def random_target_scene(num_envs: int, liquid: str = "proxy", particles: int = 32,
-                        seed: int = 0) -> RandomTargetScene:
+                        seed: int = 0, coupler: CouplerConfig | None = None) -> RandomTargetScene:
     """Robot at home, mug (filled to 70 % with `particles` proxy spheres or ~`particles` fluid particles)
-    standing at its nominal place, bowl aside."""
+    standing at its nominal place, bowl aside; `coupler` configures the robot's contacts."""
     liquid = as_liquid(liquid)
     mug = MugGeometry()
     if liquid == Liquid.FLUID:
         sc = build_scene(num_envs, liquid, fill=FILL, spacing=scene.spacing_for_count(mug, FILL, particles),
-                         bowl_xy=BOWL_XY, mug=mug)
+                         bowl_xy=BOWL_XY, mug=mug, coupler=coupler)
     else:
         sc = build_scene(num_envs, liquid, fill=FILL, num_proxies=particles, capacity=particles, bowl_xy=BOWL_XY,
-                         mug=mug)
+                         mug=mug, coupler=coupler)
     return RandomTargetScene(sc.world, sc.robot, sc.model, sc.particles, np.random.default_rng(seed))
 
 
