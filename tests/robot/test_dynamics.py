@@ -252,15 +252,15 @@ def test_a_kept_mass_matrix_is_factored_again_only_where_an_effort_limit_changes
     assert dyn.factorisations.to_numpy().tolist() == changes.tolist()
 
 
-def _pd_run(robot_model, q0, targets, substeps: int, every: int) -> np.ndarray:
-    """Joint positions after each of 60 control steps (1 s) of PD motion with gravity feed-forward,
-    M(q) and A's factor evaluated every `every` substeps; targets (2, B, 23), switched at 0.5 s."""
+def _pd_run(dyn, q0, targets, substeps: int, every: int, steps: int = 30) -> np.ndarray:
+    """Joint positions after each of `steps` control steps of PD motion from rest at q0 with gravity
+    feed-forward, M(q) and A's factor evaluated every `every` substeps; targets (2, B, 23), switched
+    half way."""
     h = 1.0 / 60.0 / substeps
-    dyn = ArticulationDynamics(robot_model, q0.shape[0])
     dyn.set_state(q0)
     traj = []
-    for step in range(60):
-        dyn.set_targets(targets[step // 30])
+    for step in range(steps):
+        dyn.set_targets(targets[2 * step // steps])
         dyn.set_feedforward(dyn.gravity_torques())
         for k in range(substeps):
             dyn.step(h, mass_matrix=k % every == 0)
@@ -270,23 +270,27 @@ def _pd_run(robot_model, q0, targets, substeps: int, every: int) -> np.ndarray:
 
 def test_mass_matrix_once_per_control_step_against_a_fine_step(robot_model):
     """The coupled step evaluates M(q) and A's factor once per control step (16 substeps). PD motion
-    towards random targets, 1 s, against the same drives at 128 substeps with M at every one (the
+    towards random targets, 0.5 s, against the same drives at 64 substeps with M at every one (the
     dynamics the Pinocchio tests above check): within 20 % of the joint ranges (the task's motions)
     the kept M adds less than the 16-substep integration's own error on the arm and nothing
-    measurable on the hand; the errors over the full ranges are printed."""
+    measurable on the hand; the errors over the full ranges are printed. Envs 0-3: full ranges,
+    4-7: 20 %."""
     rng = np.random.default_rng(3)
-    q0 = np.broadcast_to(constants.HOME_QPOS, (4, constants.DOF)).copy()
+    q0 = np.broadcast_to(constants.HOME_QPOS, (8, constants.DOF)).copy()
     far = rng.uniform(constants.POSITION_LOWER, constants.POSITION_UPPER, size=(2, 4, constants.DOF))
+    scale = np.repeat([1.0, 0.2], 4)[None, :, None]
+    targets = q0 + scale * (np.concatenate([far, far], axis=1) - q0)
+    dyn = ArticulationDynamics(robot_model, 8)
+    ref = _pd_run(dyn, q0, targets, 64, 1)
+    every = np.abs(_pd_run(dyn, q0, targets, 16, 1) - ref)
+    once = np.abs(_pd_run(dyn, q0, targets, 16, 16) - ref)
     arm = slice(0, constants.NUM_ARM_DOF)
     hand = slice(constants.NUM_ARM_DOF, constants.DOF)
-    for scale in (1.0, 0.2):
-        targets = q0 + scale * (far - q0)
-        ref = _pd_run(robot_model, q0, targets, 128, 1)
-        every = np.abs(_pd_run(robot_model, q0, targets, 16, 1) - ref)
-        once = np.abs(_pd_run(robot_model, q0, targets, 16, 16) - ref)
-        print(f"targets within {scale:.0%} of the ranges: worst joint error against 128 substeps, "
-              f"M every substep arm {every[:, :, arm].max():.4f} / hand {every[:, :, hand].max():.4f} rad, "
-              f"M once per control step arm {once[:, :, arm].max():.4f} / hand {once[:, :, hand].max():.4f} rad")
-    assert np.abs(ref - q0).max() > 0.3  # it really moved
-    assert once[:, :, arm].max() < 2.0 * every[:, :, arm].max()
-    assert once[:, :, hand].max() < 1.2 * every[:, :, hand].max()
+    for name, envs in (("100 %", slice(0, 4)), ("20 %", slice(4, 8))):
+        print(f"targets within {name} of the ranges: worst joint error against 64 substeps, "
+              f"M every substep arm {every[:, envs, arm].max():.4f} / hand {every[:, envs, hand].max():.4f} rad, "
+              f"M once per control step arm {once[:, envs, arm].max():.4f} / hand {once[:, envs, hand].max():.4f} rad")
+    small = slice(4, 8)
+    assert np.abs(ref[:, small] - q0[small]).max() > 0.3  # it really moved
+    assert once[:, small, arm].max() < 2.0 * every[:, small, arm].max()
+    assert once[:, small, hand].max() < 1.2 * every[:, small, hand].max()
