@@ -73,7 +73,8 @@ def build(mode: str, num_envs: int, particles: int):
     return sc.world, sc.particles
 
 
-def build_robot(mode: str, num_envs: int, particles: int, seed: int = 0, mass_matrix_substeps: int = 16):
+def build_robot(mode: str, num_envs: int, particles: int, seed: int = 0,
+                mass_matrix_substeps: int = CouplerConfig.mass_matrix_substeps):
     """The full scene: robot + mug (filled) + bowl, the robot under random joint targets (new every 0.5 s)."""
     from dexpour_ti.robot.stress import random_target_scene
 

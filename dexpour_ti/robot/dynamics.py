@@ -215,7 +215,7 @@ class ArticulationDynamics:
         keeps that factor (M unchanged since): the system is the same matrix."""
         D = ti.static(self.dof)
         for i_env in range(self.num_envs):
-            explicit = 0  # bit i: joint i's drive adds no implicit stiffness or damping (at its effort limit);
+            explicit = 0  # bit i: joint i's drive adds no implicit stiffness or damping (at its effort limit)
             if drive == 0:  # bit TORQUE_MODE_BIT: torque mode (the joint damping explicit too)
                 explicit = 1 << TORQUE_MODE_BIT
             for i in range(D):
