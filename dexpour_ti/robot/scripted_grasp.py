@@ -124,21 +124,29 @@ class GraspLog:
 
 
 def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float = 0.7, spacing: float = 0.01,
-              num_proxies: int = 32, proxy_radius: float = 0.01, callback=None) -> GraspLog:
+              num_proxies: int = 32, proxy_radius: float = 0.01, mug_offsets=None, callback=None) -> GraspLog:
     """Simulate the scripted grasp in one world, env e closing its hand iff closes[e]; the mug is
     filled to `fill` with PBF fluid at `spacing` or with `num_proxies` spheres of the liquid's mass.
-    `callback(k, world, robot)` runs after every control step (pictures, progress)."""
+    `mug_offsets` (len(closes), 2) [m]: env e's mug moved in x, y from its nominal place, the script
+    following it (default: none). `callback(k, world, robot)` runs after every control step."""
     from dexpour_ti.physics.config import Liquid
     from dexpour_ti.robot.pour_scene import as_liquid, build_scene
     from dexpour_ti.robot.stress import sphere_depths
 
     n_env = len(closes)
-    mug_pos = np.array(constants.MUG_NOMINAL_POSITION)
+    nominal = np.array(constants.MUG_NOMINAL_POSITION)
+    offsets = np.zeros((n_env, 2)) if mug_offsets is None else np.asarray(mug_offsets, float)
+    if offsets.shape != (n_env, 2) or not np.all(np.isfinite(offsets)):
+        raise ValueError(f"mug_offsets must be finite, shape ({n_env}, 2); got {offsets.shape}")
+    mug_pos = nominal + np.pad(offsets, ((0, 0), (0, 1)))
     proxies = as_liquid(liquid) == Liquid.PROXY
     sc = build_scene(n_env, liquid, fill=fill, num_proxies=num_proxies, proxy_radius=proxy_radius, spacing=spacing,
-                     capacity=num_proxies if proxies else None, mug_position=mug_pos, bowl_xy=None)
+                     capacity=num_proxies if proxies else None, mug_position=nominal, bowl_xy=None)
     world, robot, cfg = sc.world, sc.robot, sc.world.cfg
-    scripts = [ScriptedGrasp(mug_pos, close=c) for c in closes]
+    if mug_offsets is not None:
+        world.set_mug_pose(None, mug_pos)
+        sc.place_liquid(None, mug_pos)
+    scripts = [ScriptedGrasp(p, close=c) for p, c in zip(mug_pos, closes)]
     robot.reset(np.stack([s.q0 for s in scripts]))
     log = GraspLog([], [], [], [], [], world, robot, sc.particles, np.zeros(n_env), {})
     for k in range(int(round(duration / cfg.ctrl_dt))):

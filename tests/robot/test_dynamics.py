@@ -16,9 +16,23 @@ from .implicit import factor_error, implicit_system
 REL_TOL = 1e-6
 
 
+B = 8  # envs of the stepping tests' shared dynamics (one compile for all of them)
+
+
 @pytest.fixture(scope="module")
 def dyn100(robot_model):
     return ArticulationDynamics(robot_model, 100)
+
+
+@pytest.fixture(scope="module")
+def dyn(robot_model):
+    """One ArticulationDynamics for the stepping tests: each sets every input it uses (state, targets,
+    feed-forward, counters) and reads the envs it set up."""
+    return ArticulationDynamics(robot_model, B)
+
+
+def _home(n: int = B) -> np.ndarray:
+    return np.broadcast_to(constants.HOME_QPOS, (n, constants.DOF)).copy()
 
 
 @pytest.fixture(scope="module")
@@ -67,14 +81,13 @@ def test_bias_and_inverse_dynamics_match_rnea(dyn100, pin_robot, states):
     assert worst_b < REL_TOL and worst_tau < REL_TOL
 
 
-def test_free_motion_matches_integrated_aba(robot_model, pin_robot):
+def test_free_motion_matches_integrated_aba(dyn, pin_robot):
     """0.5 s under gravity, zero torque, from random states: same semi-implicit Euler on both sides."""
     rng = np.random.default_rng(11)
     mid = (constants.POSITION_LOWER + constants.POSITION_UPPER) / 2
     half = (constants.POSITION_UPPER - constants.POSITION_LOWER) / 2
-    q0 = mid + 0.5 * half * rng.uniform(-1, 1, size=(4, constants.DOF))
+    q0 = mid + 0.5 * half * rng.uniform(-1, 1, size=(B, constants.DOF))
     v0 = rng.uniform(-0.5, 0.5, size=q0.shape)
-    dyn = ArticulationDynamics(robot_model, 4)
     dyn.set_state(q0, v0)
     dyn.set_feedforward(np.zeros_like(q0))
     h, steps = 1.0 / 960.0, 480
@@ -86,7 +99,7 @@ def test_free_motion_matches_integrated_aba(robot_model, pin_robot):
     damping = _pin_v(pin_robot, constants.JOINT_DAMPING)
     data = model.createData()
     worst = 0.0
-    for i in range(4):
+    for i in range(B):
         qp, vp = pin_robot.to_pin(q0[i]), _pin_v(pin_robot, v0[i])
         for _ in range(steps):
             vp = vp + h * pin.aba(model, data, qp, vp, -damping * vp)
@@ -122,14 +135,13 @@ def test_every_link_inertia_is_physical_and_repairs_are_minimal(robot_model):
     assert repaired == ["link_3.0", "link_7.0", "link_11.0", "link_15.0"]
 
 
-def test_gravity_compensation_holds_the_arm(robot_model, pin_robot):
+def test_gravity_compensation_holds_the_arm(dyn, pin_robot):
     """PD target = current pose, feed-forward = Pinocchio's gravity torque: the hand stays within 1 mm."""
-    dyn = ArticulationDynamics(robot_model, 1)
-    q0 = constants.HOME_QPOS[None].copy()
+    q0 = _home()
     dyn.set_state(q0)
     dyn.set_targets(q0)
     g = pin.computeGeneralizedGravity(pin_robot.model, pin_robot.model.createData(), pin_robot.to_pin(q0[0]))
-    dyn.set_feedforward(g[pin_robot.q_index][None])
+    dyn.set_feedforward(np.broadcast_to(g[pin_robot.q_index], q0.shape).copy())
     dyn.kin._kernel_forward()
     start = dyn.kin.point_positions()[0].copy()
     worst = 0.0
@@ -141,16 +153,15 @@ def test_gravity_compensation_holds_the_arm(robot_model, pin_robot):
     assert worst < 1e-3
 
 
-def test_pd_step_response_matches_the_second_order_prediction(robot_model):
+def test_pd_step_response_matches_the_second_order_prediction(dyn):
     """A 0.2 rad step of panda_joint7 follows the damped 2nd-order response of its own inertia."""
-    dyn = ArticulationDynamics(robot_model, 1)
-    q0 = constants.HOME_QPOS[None].copy()
+    q0 = _home()
     dyn.set_state(q0)
     inertia = dyn.mass_matrix()[0, 6, 6] + constants.ARMATURE[6]
     g = dyn.gravity_torques()
     dyn.set_feedforward(g)
     target = q0.copy()
-    target[0, 6] += 0.2
+    target[:, 6] += 0.2
     dyn.set_targets(target)
     kp, kd = constants.STIFFNESS[6], constants.DAMPING[6] + constants.JOINT_DAMPING[6]
     h, n = 1.0 / 960.0, 480
@@ -173,12 +184,11 @@ def test_pd_step_response_matches_the_second_order_prediction(robot_model):
     assert abs(x[-1] - 0.2) < 0.01
 
 
-def test_effort_limits_bound_the_drive_torque(robot_model):
-    dyn = ArticulationDynamics(robot_model, 1)
-    q0 = constants.HOME_QPOS[None].copy()
+def test_effort_limits_bound_the_drive_torque(dyn):
+    q0 = _home()
     dyn.set_state(q0)
     target = q0.copy()
-    target[0, 7:] = constants.POSITION_UPPER[7:]  # close every finger fully: far beyond 0.5 N m of drive
+    target[:, 7:] = constants.POSITION_UPPER[7:]  # close every finger fully: far beyond 0.5 N m of drive
     dyn.set_targets(target)
     dyn.set_feedforward(dyn.gravity_torques())
     for _ in range(50):
@@ -188,9 +198,8 @@ def test_effort_limits_bound_the_drive_torque(robot_model):
     assert np.abs(dyn.applied.to_numpy()[0, 7:]).max() == pytest.approx(constants.ALLEGRO_EFFORT_LIMIT)
 
 
-def test_joint_limits_hold(robot_model):
-    dyn = ArticulationDynamics(robot_model, 1)
-    q0 = constants.HOME_QPOS[None].copy()
+def test_joint_limits_hold(dyn):
+    q0 = _home()
     dyn.set_state(q0)
     dyn.set_targets(q0 + 10.0)  # clipped to the upper limits
     dyn.set_feedforward(np.zeros_like(q0))
@@ -201,30 +210,29 @@ def test_joint_limits_hold(robot_model):
     assert np.any(np.isclose(q[0], constants.POSITION_UPPER))
 
 
-def test_velocity_limits_hold_and_are_counted(robot_model):
+def test_velocity_limits_hold_and_are_counted(dyn):
     """A far target at full drive: every arm joint's speed stays within its limit, and the substeps the
     limit held are counted; a target at the current pose counts nothing."""
-    dyn = ArticulationDynamics(robot_model, 2)
-    q0 = np.broadcast_to(constants.HOME_QPOS, (2, constants.DOF)).copy()
+    q0 = _home()
     dyn.set_state(q0)
     target = q0.copy()
-    target[0, :7] += 1.5  # env 0 swings its arm; env 1 holds still
+    target[0, :7] += 1.5  # env 0 swings its arm; the others hold still
     dyn.set_targets(target)
     dyn.set_feedforward(dyn.gravity_torques())
+    dyn.velocity_clamped.fill(0)
     for _ in range(240):
         dyn.step(1.0 / 960.0)
         _, qd = dyn.state()
         assert np.all(np.abs(qd) <= constants.VELOCITY_LIMIT + 1e-12)
     counts = dyn.velocity_clamp_count()
-    assert counts[0] > 0 and counts[1] == 0
+    assert counts[0] > 0 and not counts[1:].any()
 
 
-def test_a_kept_mass_matrix_is_factored_again_only_where_an_effort_limit_changes(robot_model):
+def test_a_kept_mass_matrix_is_factored_again_only_where_an_effort_limit_changes(dyn):
     """mass_matrix=False keeps M and A's factor; an env whose drives reach or leave an effort limit
     gets A factored again (of the kept M), once per change; in every env L L^T is the system the
     step solved."""
-    dyn = ArticulationDynamics(robot_model, 2)
-    q0 = np.broadcast_to(constants.HOME_QPOS, (2, constants.DOF)).copy()
+    q0 = _home()
     dyn.set_state(q0)
     dyn.set_feedforward(dyn.gravity_torques())
     target = q0.copy()
@@ -234,9 +242,9 @@ def test_a_kept_mass_matrix_is_factored_again_only_where_an_effort_limit_changes
     dyn.step(h)
     M0 = dyn.M.to_numpy()
     dyn.factorisations.fill(0)
-    changes, pattern = np.zeros(2, int), dyn.factor_explicit.to_numpy()
+    changes, pattern = np.zeros(B, int), dyn.factor_explicit.to_numpy()
     for k in range(8):
-        if k == 4:  # env 1's fingers reach their targets: their drives leave the effort limit
+        if k == 4:  # env 1's fingers reach their targets: their drives leave the effort limit (only there)
             t = target.copy()
             t[1, 7:] = dyn.state()[0][1, 7:]
             dyn.set_targets(t)
@@ -248,7 +256,7 @@ def test_a_kept_mass_matrix_is_factored_again_only_where_an_effort_limit_changes
         assert err < 1e-12, (k, err)
     assert np.array_equal(dyn.M.to_numpy(), M0)  # M kept while the joints moved
     assert not np.allclose(dyn.mass_matrix(), M0)
-    assert changes[0] == 0 and changes[1] >= 1
+    assert changes[0] == 0 and changes[1] >= 1 and not changes[2:].any()
     assert dyn.factorisations.to_numpy().tolist() == changes.tolist()
 
 
@@ -268,7 +276,7 @@ def _pd_run(dyn, q0, targets, substeps: int, every: int, steps: int = 30) -> np.
     return np.array(traj)
 
 
-def test_mass_matrix_once_per_control_step_against_a_fine_step(robot_model):
+def test_mass_matrix_once_per_control_step_against_a_fine_step(dyn):
     """The coupled step evaluates M(q) and A's factor once per control step (16 substeps). PD motion
     towards random targets, 0.5 s, against the same drives at 64 substeps with M at every one (the
     dynamics the Pinocchio tests above check): within 20 % of the joint ranges (the task's motions)
@@ -280,7 +288,7 @@ def test_mass_matrix_once_per_control_step_against_a_fine_step(robot_model):
     far = rng.uniform(constants.POSITION_LOWER, constants.POSITION_UPPER, size=(2, 4, constants.DOF))
     scale = np.repeat([1.0, 0.2], 4)[None, :, None]
     targets = q0 + scale * (np.concatenate([far, far], axis=1) - q0)
-    dyn = ArticulationDynamics(robot_model, 8)
+    assert dyn.num_envs == 8
     ref = _pd_run(dyn, q0, targets, 64, 1)
     every = np.abs(_pd_run(dyn, q0, targets, 16, 1) - ref)
     once = np.abs(_pd_run(dyn, q0, targets, 16, 16) - ref)
