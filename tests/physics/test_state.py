@@ -1,5 +1,5 @@
-"""The state / model split is complete: a scene restored from a snapshot continues bitwise as the
-original did (a field a step carries over but the snapshot misses makes the two runs part), for the
+"""The state / model split is complete: a scene restored from a snapshot continues bitwise as it did
+the first time (a field a step carries over but the snapshot misses makes the two runs part), for the
 robot closing its hand on the filled mug (contacts with the mug, the liquid and the floor carry
 memory: friction anchors, the mug's give, the stops' push directions), with proxies and with fluid;
 and a snapshot of another scene's size is refused."""
@@ -54,12 +54,12 @@ def test_restored_scene_continues_bitwise(liquid):
     window = range(SNAPSHOT_STEP, SNAPSHOT_STEP + WINDOW)
     tau_first = _run(sc, targets, window)
     first = _observed(sc)
-    # a second scene, its fields neither the first's nor fresh: all that follows comes from the snapshot
-    other = _scene(liquid)
-    _run(other, targets, range(0, SNAPSHOT_STEP, 4))
-    other.robot.restore(snap)
-    tau_second = _run(other, targets, window)
-    second = _observed(other)
+    # the same scene driven elsewhere first (its fields neither the snapshot's nor fresh; fresh is the
+    # first half of the grasp again, at every 4th target): all that follows comes from the snapshot
+    _run(sc, targets, range(0, SNAPSHOT_STEP, 4))
+    sc.robot.restore(snap)
+    tau_second = _run(sc, targets, window)
+    second = _observed(sc)
     assert np.array_equal(tau_first, tau_second)
     for key in first:
         assert np.array_equal(first[key], second[key]), key

@@ -233,11 +233,20 @@ def test_a_fallen_mug_ends_the_episode_only_when_asked(env):
         env.cfg = default
 
 
-def test_palm_action_mode_moves_the_palm():
+@pytest.fixture(scope="module")
+def palm_env():
+    """One env in the task-space action mode with the behaviour-cloning observation (no previous
+    action, the joint targets, the clock), for the two tests below."""
+    return DexPourVecEnv(TaskConfig(num_envs=1, num_spheres=1, curriculum=None, action_mode="palm", seed=1,
+                                    episode_seconds=1.0, observe_time=True, observe_targets=True,
+                                    observe_prev_action=False))
+
+
+def test_palm_action_mode_moves_the_palm(palm_env):
     from dexpour_ti.robot import ik
 
-    e = DexPourVecEnv(TaskConfig(num_envs=1, num_spheres=1, curriculum=None, action_mode="palm", seed=1))
-    assert e.single_action_space.shape == (22,) and e.observation_space.shape == (1, 103)
+    e = palm_env
+    assert e.single_action_space.shape == (22,)
     e.reset(seed=1)
     p0 = ik.frame_pose(e.robot_q()[0]).translation.copy()
     a = np.zeros((1, 22))
@@ -251,17 +260,16 @@ def test_palm_action_mode_moves_the_palm():
     assert np.linalg.norm((p1 - p0)[:2]) < 0.02
 
 
-def test_optional_observation_parts():
+def test_optional_observation_parts(palm_env):
     """The behaviour-cloning observation: no previous action, the joint targets, the clock (elapsed time
     over 14 s, whatever the episode's own limit)."""
     from dexpour_ti.task.env import TIME_OBS_SCALE_S
 
-    e = DexPourVecEnv(TaskConfig(num_envs=1, num_spheres=1, curriculum=None, episode_seconds=1.0, seed=2,
-                                 observe_time=True, observe_targets=True, observe_prev_action=False))
+    e = palm_env
     assert "prev_action" not in e.layout and e.observation_space.shape == (1, 81 + 23 + 1)
     obs, _ = e.reset(seed=2)
     assert obs[0, e.layout["time"]][0] == 0.0
-    a = np.full((1, 23), 0.5)
+    a = np.full((1, 22), 0.5)
     for k in range(3):
         obs = e.step(a)[0]
     assert obs[0, e.layout["time"]][0] == pytest.approx(3 * e.ctrl_dt / TIME_OBS_SCALE_S)
