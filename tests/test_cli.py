@@ -20,6 +20,7 @@ SCRIPTS = {
     "viz/render.py": ("backend", "liquid", "seed"),
     "viz/pour_demo.py": ("backend", "liquid", "seed"),
     "viz/grasp_demo.py": ("backend", "liquid"),
+    "viz/plot_grasp_hold.py": ("backend",),
     "viz/plot_robot.py": ("backend",),
     "viz/plot_training.py": (),
     "viz/plot_ablation.py": (),

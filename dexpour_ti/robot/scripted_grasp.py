@@ -168,9 +168,15 @@ def run_grasp(liquid, closes: list[bool], *, duration: float = 7.7, fill: float 
     return log
 
 
-def hold_metrics(log: GraspLog, env: int, t_hold: float = 4.7) -> dict[str, float]:
-    """Over the hold (from t_hold to the end): the largest slip of the mug in the palm frame [m] and
-    rotation in the palm [deg]; at the end: the tilt from vertical [deg] and the mug's height [m]."""
+#: Mug placements (x, y) [m] about the nominal place over which the hold is measured: where within a
+#: millimetre the mug stands decides whether the proxies' rattle turns it in the palm.
+PLACEMENT_OFFSETS = ((0.0, 0.0), (2e-4, 0.0), (-2e-4, 0.0), (0.0, 2e-4), (0.0, -2e-4), (5e-4, 5e-4), (-5e-4, 5e-4),
+                     (1e-3, 0.0))
+
+
+def hold_series(log: GraspLog, env: int, t_hold: float = 4.7) -> dict[str, np.ndarray]:
+    """From t_hold to the end, per control step: time [s], the mug's slip in the palm frame since
+    t_hold [m], its axis' rotation in the palm since t_hold [deg] and its tilt from vertical [deg]."""
     from dexpour_ti.physics.scene import quat_to_matrix
 
     i0 = int(np.searchsorted(log.times, t_hold - 1e-9))
@@ -181,8 +187,17 @@ def hold_metrics(log: GraspLog, env: int, t_hold: float = 4.7) -> dict[str, floa
         return palm.rotation.T @ (log.mug_pos[i][env] - palm.translation), palm.rotation.T @ axis, axis
 
     p0, a0, _ = rel(i0)
-    slip = max(float(np.linalg.norm(rel(i)[0] - p0)) for i in range(i0, len(log.times)))
-    turn = max(float(np.degrees(np.arccos(np.clip(rel(i)[1] @ a0, -1, 1)))) for i in range(i0, len(log.times)))
-    tilt = float(np.degrees(np.arccos(np.clip(rel(len(log.times) - 1)[2][2], -1, 1))))
-    return {"slip_m": slip, "rotation_in_palm_deg": turn, "tilt_deg": tilt,
+    rows = [rel(i) for i in range(i0, len(log.times))]
+    return {"t": np.array(log.times[i0:]),
+            "slip_m": np.array([np.linalg.norm(p - p0) for p, _, _ in rows]),
+            "rotation_in_palm_deg": np.degrees(np.arccos(np.clip([a @ a0 for _, a, _ in rows], -1, 1))),
+            "tilt_deg": np.degrees(np.arccos(np.clip([w[2] for _, _, w in rows], -1, 1)))}
+
+
+def hold_metrics(log: GraspLog, env: int, t_hold: float = 4.7) -> dict[str, float]:
+    """Over the hold (from t_hold to the end): the largest slip of the mug in the palm frame [m] and
+    rotation in the palm [deg]; at the end: the tilt from vertical [deg] and the mug's height [m]."""
+    s = hold_series(log, env, t_hold)
+    return {"slip_m": float(s["slip_m"].max()), "rotation_in_palm_deg": float(s["rotation_in_palm_deg"].max()),
+            "tilt_deg": float(s["tilt_deg"][-1]),
             "lift_m": float(log.mug_pos[-1][env][2]), "particles_lost": int(log.particles - log.in_mug[-1][env])}

@@ -4,8 +4,8 @@ not lift it (nothing attaches the mug to the hand).
 
 The hold is a distribution, not one number: a sub-millimetre change in where the mug stands (or in
 the rounding of another CPU or compiler setting) decides whether the proxies' rattling turns the mug
-a few degrees in the palm. So every closing hand is run at the mugs of OFFSETS (the script follows
-its mug) and the bounds hold for the median and for the worst of them.
+a few degrees in the palm. So every closing hand is run at the mugs of PLACEMENT_OFFSETS (the script
+follows its mug) and the bounds hold for the median and for the worst of them.
 
 Envs: proxy world envs 0-7 = closing hand at OFFSETS, env 8 = open hand (the control); fluid world =
 closing hand at the first four OFFSETS. Figures: README ("Grasp"); the bounds are below.
@@ -18,12 +18,11 @@ import numpy as np
 import pytest
 
 from dexpour_ti.physics.config import Liquid
-from dexpour_ti.robot.scripted_grasp import hold_metrics, run_grasp
+from dexpour_ti.robot.scripted_grasp import PLACEMENT_OFFSETS, hold_metrics, run_grasp
 
 pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
 
-#: Where each closing hand's mug stands relative to its nominal place, (x, y) [m].
-OFFSETS = [(0.0, 0.0), (2e-4, 0.0), (-2e-4, 0.0), (0.0, 2e-4), (0.0, -2e-4), (5e-4, 5e-4), (-5e-4, 5e-4), (1e-3, 0.0)]
+OFFSETS = list(PLACEMENT_OFFSETS)  # where each closing hand's mug stands relative to its nominal place
 FLUID_OFFSETS = OFFSETS[:4]
 
 
