@@ -54,8 +54,8 @@ def test_restored_scene_continues_bitwise(liquid):
     window = range(SNAPSHOT_STEP, SNAPSHOT_STEP + WINDOW)
     tau_first = _run(sc, targets, window)
     first = _observed(sc)
-    # the same scene driven elsewhere first (its fields neither the snapshot's nor fresh; fresh is the
-    # first half of the grasp again, at every 4th target): all that follows comes from the snapshot
+    # the same scene driven elsewhere first (the grasp again from its last state, every 4th target), so
+    # its fields are neither the snapshot's nor fresh: all that follows comes from the snapshot
     _run(sc, targets, range(0, SNAPSHOT_STEP, 4))
     sc.robot.restore(snap)
     tau_second = _run(sc, targets, window)
