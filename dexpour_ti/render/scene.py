@@ -287,6 +287,11 @@ class SceneRenderer:
         self._bowl = bowl_mesh(self.bowl)
         self._bowl_f = self._upload(self._bowl)
         self._floor_f = self._upload(floor_mesh())
+        # Every mesh is drawn as one instance with an identity model matrix: GGUI's mesh shader blends the
+        # model matrix of a plain mesh in from an instance buffer it never fills, and garbage there (NaN)
+        # makes a mesh vanish from the frame.
+        self._identity = ti.Matrix.field(4, 4, ti.f32, 1)
+        self._identity.from_numpy(np.eye(4, dtype=np.float32)[None])
         self._particles = None
         self._last_key, self._last_image = None, None
         self.unsettled_reads = 0  # renders whose read-back needed more than two draws
@@ -335,6 +340,10 @@ class SceneRenderer:
         self._last_key, self._last_image = key, img
         return img
 
+    def _mesh(self, f: dict[str, Any], two_sided: bool = True) -> None:
+        self.scene.mesh_instance(f["v"], f["i"], per_vertex_color=f["c"], two_sided=two_sided,
+                                 transforms=self._identity)
+
     def _draw(self, state: FrameState, camera: str | CameraPose) -> np.ndarray:
         from dexpour_ti.physics.scene import quat_to_matrix
 
@@ -348,19 +357,19 @@ class SceneRenderer:
         sc.ambient_light((0.42, 0.42, 0.42))
         sc.point_light(pos=(2.5, 1.5, 3.0), color=(0.55, 0.55, 0.55))
         sc.point_light(pos=(-1.0, -2.0, 2.0), color=(0.22, 0.22, 0.22))
-        sc.mesh(self._floor_f["v"], self._floor_f["i"], per_vertex_color=self._floor_f["c"])
+        self._mesh(self._floor_f, two_sided=False)
         if state.link_pos is not None:
             lk = self._robot.link
             v = np.einsum("vij,vj->vi", state.link_rot[lk], self._robot.vertices) + state.link_pos[lk]
             self._robot_f["v"].from_numpy(v.astype(np.float32))
-            sc.mesh(self._robot_f["v"], self._robot_f["i"], per_vertex_color=self._robot_f["c"], two_sided=True)
+            self._mesh(self._robot_f)
         R = quat_to_matrix(state.mug_quat)
         self._mug_f["v"].from_numpy((self._mug.vertices @ R.T + state.mug_pos).astype(np.float32))
-        sc.mesh(self._mug_f["v"], self._mug_f["i"], per_vertex_color=self._mug_f["c"], two_sided=True)
+        self._mesh(self._mug_f)
         if state.bowl_xy is not None:
             off = np.array([state.bowl_xy[0], state.bowl_xy[1], 0.0], np.float32)
             self._bowl_f["v"].from_numpy(self._bowl.vertices + off)
-            sc.mesh(self._bowl_f["v"], self._bowl_f["i"], per_vertex_color=self._bowl_f["c"], two_sided=True)
+            self._mesh(self._bowl_f)
         n = len(state.particles)
         if n:
             self._ensure_particles(n)
