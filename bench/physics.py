@@ -5,7 +5,8 @@
 
 Prints (and writes with --json) one JSON object: liquid, num_envs, particles, dt, substeps, sim_seconds,
 wall_seconds, env_steps_per_s, particle_substeps_per_s, peak_rss_mb, poured_fraction,
-spilled_fraction, compile_seconds (the first step, reported apart from the timed loop); with
+spilled_fraction, compile_seconds (the first step, reported apart from the timed loop),
+taichi_frontend_cache (DEXPOUR_TAICHI_FRONTEND_CACHE=0 compiles without dexpour_ti.taichi_frontend); with
 --scene robot (the robot + mug + contents + bowl under random joint targets) also dof, kernel
 launches per control step, the coupling's counted limits (joints a contact pushed onto a stop,
 overlaps deeper than one iteration may resolve, robot-mug friction-cone clamps; summed over envs at
@@ -33,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _emit import emit
 
-from dexpour_ti import backend, cli
+from dexpour_ti import backend, cli, taichi_frontend
 from dexpour_ti.physics.config import CouplerConfig
 
 FILL = 0.7
@@ -156,6 +157,7 @@ def main(argv: list[str] | None = None) -> None:
         "poured_fraction": round(float(np.mean(counts["in_bowl"] / total)), 4),
         "spilled_fraction": round(float(np.mean(counts["spilled"] / total)), 4),
         "compile_seconds": round(compile_s, 2),
+        "taichi_frontend_cache": taichi_frontend.installed(),
         "blown_up_envs": int(world.blown_up_envs().sum()),
         **{f"{name}_sampled": count for name, count in clamps.items()},  # summed at every 10th step
     }

@@ -37,6 +37,10 @@ def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet:
     with redirect:
         import taichi as ti
 
+        from dexpour_ti import taichi_frontend
+
+        taichi_frontend.install()  # kernels compile about a third faster (see the module)
+
         arch = ti.cpu if name == "taichi-cpu" else ti.cuda
         ti.init(arch=arch, debug=debug, random_seed=random_seed, log_level=ti.WARN if quiet else ti.INFO,
                 kernel_profiler=kernel_profiler)
@@ -56,6 +60,9 @@ def ensure_backend() -> str:
     import taichi as ti
 
     if ti.lang.impl.get_runtime().prog is not None:
+        from dexpour_ti import taichi_frontend
+
+        taichi_frontend.install()
         return "taichi (initialised outside dexpour_ti)"
     return init_backend(os.environ.get("DEXPOUR_BACKEND", "taichi-cpu"))
 
