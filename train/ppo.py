@@ -1,8 +1,9 @@
 """Train a DexPour policy with stable-baselines3 PPO and the paper's settings (Table I).
 
     python train/ppo.py --backend taichi-cpu                    # the `cpu` preset, pure PPO
-    python train/ppo.py --preset quick                          # about 10 minutes: what `make train` runs
-    python train/ppo.py --preset cpu --demos 48 --max-minutes 60   # behaviour cloning + DAgger, then PPO
+    python train/ppo.py --preset quick                          # pure PPO, 250 iterations: `make train-pure`
+    python train/ppo.py --preset quick --demos 16 --dagger-rounds 1 --iterations 50   # `make train`
+    python train/ppo.py --preset cpu --demos 64 --max-minutes 60   # behaviour cloning + DAgger, then PPO
     python train/ppo.py --resume runs/ppo/cpu-full_curriculum-...  # continue a run where it stopped
 
 A run folder holds config.json (everything resolved), progress.csv (one row per iteration),
