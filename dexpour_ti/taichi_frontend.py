@@ -14,6 +14,7 @@ version is left alone rather than risk a wrong error message.
 
 from __future__ import annotations
 
+import functools
 import os
 from typing import Any
 
@@ -50,8 +51,11 @@ def install() -> bool:
     original_pos_info = context.get_pos_info
     original_lines, original_file = kernel_impl.getsourcelines, kernel_impl.getsourcefile
     positions: dict[tuple, str] = {}
-    sources: dict[Any, tuple] = {}
-    files: dict[Any, str] = {}
+
+    @functools.cache
+    def sources(obj) -> tuple[tuple[str, ...], int]:
+        lines, start = original_lines(obj)
+        return tuple(lines), start
 
     def get_pos_info(self, node) -> str:
         key = _pos_key(self, node)
@@ -61,19 +65,11 @@ def install() -> bool:
         return info
 
     def getsourcelines(obj):
-        if obj not in sources:
-            lines, start = original_lines(obj)
-            sources[obj] = (tuple(lines), start)
-        lines, start = sources[obj]
-        return list(lines), start
-
-    def getsourcefile(obj):
-        if obj not in files:
-            files[obj] = original_file(obj)
-        return files[obj]
+        lines, start = sources(obj)
+        return list(lines), start  # a fresh list each time, as inspect gives
 
     context.get_pos_info = get_pos_info
-    kernel_impl.getsourcelines, kernel_impl.getsourcefile = getsourcelines, getsourcefile
+    kernel_impl.getsourcelines, kernel_impl.getsourcefile = getsourcelines, functools.cache(original_file)
     _state.update(installed=True, original=(original_pos_info, original_lines, original_file),
                   positions=positions)
     return True

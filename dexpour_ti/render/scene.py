@@ -320,8 +320,8 @@ class SceneRenderer:
     def render(self, state: FrameState, camera: str | CameraPose = "side") -> np.ndarray:
         """Draw `state` seen by `camera` (a preset name or a CameraPose): (H, W, 3) uint8, row 0 at the top.
 
-        The offscreen read-back (lavapipe, Taichi 1.7) now and then returns an earlier frame or a frame
-        not finished: a frame is drawn until two reads in a row agree; if they equal the last frame
+        A guard against a read-back that is not the frame asked for (an earlier one, or one not
+        finished): a frame is drawn until two reads in a row agree; if they equal the last frame
         returned for another scene or camera (an earlier frame, or a change too small to see), three
         must (max READBACK_DRAWS draws). Renders in which a read disagreed with the frame returned
         are counted in `unsettled_reads`."""
