@@ -4,7 +4,8 @@
         [--scene {pour,robot}] [--mass-matrix-substeps M] --backend taichi-cpu --json OUT
 
 Prints (and writes with --json) one JSON object: liquid, num_envs, particles, dt, substeps, sim_seconds,
-wall_seconds, env_steps_per_s, particle_substeps_per_s, peak_rss_mb, poured_fraction,
+wall_seconds, env_steps_per_s, particle_substeps_per_s, cores_busy (CPU seconds per wall second of the
+timed loop), peak_rss_mb, poured_fraction,
 spilled_fraction, compile_seconds (the first step, reported apart from the timed loop),
 taichi_frontend_cache (DEXPOUR_TAICHI_FRONTEND_CACHE=0 compiles without dexpour_ti.taichi_frontend); with
 --scene robot (the robot + mug + contents + bowl under random joint targets) also dof, kernel
@@ -122,7 +123,7 @@ def main(argv: list[str] | None = None) -> None:
     depth_mug = np.full(args.num_envs, -np.inf)
     depth_floor = np.full(args.num_envs, -np.inf)
     factors, samples = 0, 0
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     for k in range(1, steps):
         advance(k)
         if k % 10 == 0 or k == steps - 1:  # the checks' own time is not excluded
@@ -136,7 +137,7 @@ def main(argv: list[str] | None = None) -> None:
             depth_floor, depth_mug = np.maximum(depth_floor, floor.max(axis=1)), np.maximum(depth_mug, mug.max(axis=1))
             factors, samples = factors + int(sc.robot.factorisation_count().sum()), samples + 1
     ti.sync()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     from dexpour_ti.physics.accounting import LiquidAccounting
 
     counts = LiquidAccounting(world).counts()
@@ -153,6 +154,7 @@ def main(argv: list[str] | None = None) -> None:
         "wall_seconds": round(wall, 3),
         "env_steps_per_s": round(args.num_envs * (steps - 1) / wall, 1),
         "particle_substeps_per_s": round(args.num_envs * n * (steps - 1) * cfg.substeps / wall),
+        "cores_busy": round(cpu / wall, 2),  # the process's CPU time over the timed loop's wall time
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
         "poured_fraction": round(float(np.mean(counts["in_bowl"] / total)), 4),
         "spilled_fraction": round(float(np.mean(counts["spilled"] / total)), 4),

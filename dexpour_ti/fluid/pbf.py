@@ -2,7 +2,8 @@
 
 The density constraint C_i = rho_i / rho0 - 1 (Eq. 1), clamped at >= 0 so surface and wall particles
 are not pulled together, solved by Jacobi iterations: lambda_i (Eq. 11) with relaxation eps, then
-the position correction with artificial pressure s_corr (Eqs. 12-14), then XSPH viscosity (Eq. 17).
+the position correction (Eqs. 12, 14) with the artificial pressure s_corr (Eq. 13) in a substep's
+first iteration only, scaled as a force (FluidParams.scorr_k), then XSPH viscosity (Eq. 17).
 Kernels: poly6 for density, spiky gradient for corrections (Müller et al. 2003).
 
 Solid walls enter the density as a continuous half-space of virtual particles (boundary_tables;
@@ -134,6 +135,7 @@ class PBFSolver:
         self.boundary_rho = ti.field(float, shape=(num_envs, self.capacity))
         self.boundary_grad = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
         self.boundary_grad_mug = ti.Vector.field(3, float, shape=(num_envs, self.capacity))  # the mug's part
+        self.boundary_rho_static = ti.field(float, shape=(num_envs, self.capacity))  # the static walls' part
         self.dx_mug = ti.Vector.field(3, float, shape=(num_envs, self.capacity))  # displacement by the mug
         self.lam = ti.field(float, shape=(num_envs, self.capacity))
         self.density = ti.field(float, shape=(num_envs, self.capacity))
@@ -162,8 +164,10 @@ class PBFSolver:
                 self.lam[i_env, i_p] = -c / (sum_sq + grad_i.norm_sqr() + self.eps)
 
     @ti.kernel
-    def _kernel_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template(), apply: ti.template()):
+    def _kernel_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template(), apply: ti.template(),
+                      scorr_scale: float):
         h, m, rho0 = self.h, self.mass, self.rho0
+        k_corr = self.scorr_k * scorr_scale
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
                 xi = x[i_env, i_p]
@@ -172,8 +176,10 @@ class PBFSolver:
                 for k in range(grid.num_neighbours[i_env, i_p]):
                     j = grid.neighbours[i_env, i_p, k]
                     rij = xi - x[i_env, j]
-                    scorr = -self.scorr_k * (_poly6(rij.norm_sqr(), h) / self.w_dq) ** self.params.scorr_n
-                    d += (li + self.lam[i_env, j] + scorr) * _spiky_grad(rij, h)
+                    s = li + self.lam[i_env, j]
+                    if k_corr > 0:
+                        s -= k_corr * (_poly6(rij.norm_sqr(), h) / self.w_dq) ** self.params.scorr_n
+                    d += s * _spiky_grad(rij, h)
                 d *= m / rho0
                 d += li * self.boundary_grad[i_env, i_p]  # the walls push back
                 n = d.norm()
@@ -215,6 +221,7 @@ class PBFSolver:
                 rho = 0.0
                 grad = ti.Vector.zero(float, 3)
                 grad_mug = ti.Vector.zero(float, 3)
+                rho_mug = 0.0
                 # the stand and the bowl only within reach of their axis (farther, both walls add 0)
                 a = xi - world.bowl_pos[i_env]
                 near_bowl = a[0] * a[0] + a[1] * a[1] < (world.bowl_reach + self.h) ** 2
@@ -242,13 +249,14 @@ class PBFSolver:
                         rho_l, e = sdf.radial(local)
                         r1, g1 = self.wall(r_in - rho_l, rot @ (-e))
                         r2, g2 = self.wall(local[2] - bottom, rot @ ti.Vector([0.0, 0.0, 1.0]))
-                        rho += r1 + r2
+                        rho_mug += r1 + r2
                         grad_mug += g1 + g2
                     else:
                         d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
                         r1, g1 = self.wall(d, rot @ n)
-                        rho += r1
+                        rho_mug += r1
                         grad_mug += g1
+                    rho += rho_mug
                     grad += grad_mug
                     self.boundary_grad_mug[i_env, i_p] = grad_mug
                 if ti.static(world.has_bowl):
@@ -267,6 +275,7 @@ class PBFSolver:
                             rho += r1
                             grad += g1
                 self.boundary_rho[i_env, i_p] = rho
+                self.boundary_rho_static[i_env, i_p] = rho - rho_mug
                 self.boundary_grad[i_env, i_p] = grad
 
     def boundary_density(self, world) -> None:
@@ -274,15 +283,20 @@ class PBFSolver:
         static SDFs and the mug at its current pose); once per iteration, before `solve_density`."""
         self._kernel_boundary_density(world)
 
-    def solve_density(self, x, num_active, grid, *, apply: bool = True) -> None:
-        """One Jacobi iteration of the density constraint on positions x (in place; with apply=False
-        the correction is left in `dx` for the caller to add, fused with its own per-particle work)."""
+    def solve_density(self, x, num_active, grid, dt: float, iteration: int, *, apply: bool = True) -> None:
+        """Iteration `iteration` of a substep of length dt [s]: one Jacobi pass of the density
+        constraint on positions x (in place; with apply=False the correction is left in `dx` for the
+        caller to add, fused with its own per-particle work). The artificial pressure enters in the
+        first iteration only, scaled as a force by (dt / scorr_dt)^2 (FluidParams.scorr_k)."""
         self._kernel_lambda(x, num_active, grid)
-        self._kernel_delta(x, num_active, grid, apply)
+        scale = (dt / self.params.scorr_dt) ** 2 if iteration == 0 else 0.0
+        self._kernel_delta(x, num_active, grid, apply, scale)
 
     @ti.kernel
     def xsph(self, x: ti.template(), v: ti.template(), num_active: ti.template(), grid: ti.template()):
-        """XSPH viscosity (Eq. 17): v_i += c sum_j (v_j - v_i) W_ij (m / rho_j)."""
+        """XSPH viscosity (Eq. 17): v_i += c sum_j (v_j - v_i) W_ij (m / rho_j), the sum running on over
+        the static walls' virtual particles (at rest, density rho0: their share is -v_i rho_b / rho0,
+        with the walls' own coefficient FluidParams.wall_viscosity; cf. Akinci et al. 2012)."""
         h, m = self.h, self.mass
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
@@ -291,7 +305,8 @@ class PBFSolver:
                     j = grid.neighbours[i_env, i_p, k]
                     w = _poly6((x[i_env, i_p] - x[i_env, j]).norm_sqr(), h)
                     acc += (v[i_env, j] - v[i_env, i_p]) * w * m / ti.max(self.density[i_env, j], 1e-6)
-                self.dv[i_env, i_p] = self.params.xsph_c * acc
+                self.dv[i_env, i_p] = self.params.xsph_c * acc - self.params.wall_viscosity * v[i_env, i_p] * (
+                    self.boundary_rho_static[i_env, i_p] / self.rho0)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
                 v[i_env, i_p] += self.dv[i_env, i_p]

@@ -113,12 +113,22 @@ class FluidParams:
     relaxation: float = 0.01
     """CFM epsilon of Eq. 11 as a fraction of S0 = sum |grad C|^2 of an interior lattice particle."""
     scorr_k: float = 0.1
-    """Artificial pressure strength (Eq. 13), as a fraction of 1/S0."""
+    """Artificial pressure strength (Eq. 13), as a fraction of 1/S0, at a substep of `scorr_dt`. It is
+    applied once per substep (in the first constraint iteration) and scaled by (dt / scorr_dt)^2, as
+    a force's displacement is: in every iteration it pushed the particles apart once per iteration,
+    so more iterations or substeps added energy and slowed a free surface instead of converging."""
+    scorr_dt: float = 1.0 / 960.0
+    """Substep length [s] at which scorr_k holds unscaled (60 Hz control, 16 substeps)."""
     scorr_n: int = 4
     scorr_dq: float = 0.2
     """Delta q of Eq. 13 as a fraction of h."""
     xsph_c: float = 0.01
     """XSPH viscosity (Eq. 17)."""
+    wall_viscosity: float = 0.01
+    """XSPH viscosity against the static walls (floor, stand, bowl, box), whose virtual particles stand
+    at rest: what slows water at a wall, where it has no Coulomb friction (particle_friction). Spilled
+    liquid comes to rest on the floor instead of skating off. The mug's walls have none (their
+    reaction would have to reach the mug)."""
     max_neighbours: int = 64
     """Capacity of each particle's neighbour list; overflow is counted per env, never silent."""
 
@@ -151,8 +161,10 @@ class WorldConfig:
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     static_friction: float = 1.0
     dynamic_friction: float = 0.8
-    particle_friction: float = 0.1
-    """Coulomb friction of fluid particles against walls (proxy spheres use static/dynamic_friction)."""
+    particle_friction: float = 0.0
+    """Coulomb friction of fluid particles against walls and the mug (proxy spheres use their own).
+    Water has none: at a wall it slips, and what slows it there is its viscosity (XSPH here), so
+    the default is 0; a Coulomb term would also act with a strength that changes with the spacing."""
     mug: MugGeometry | None = field(default_factory=MugGeometry)
     bowl: BowlGeometry | None = None
     box: BoxContainer | None = None

@@ -1,9 +1,10 @@
 """Per-env hashed neighbour search with fixed-capacity neighbour lists that count overflow.
 
 Each env has its own hash table (env-local coordinates: no float precision lost to env offsets).
-Cells of size `cell_size` hash into `table_size` slots; a counting sort (serial within an env,
-parallel over envs) orders the particles by slot, so that the neighbour lists, and every sum over
-them, come out in the same order on every run: the simulation is deterministic on the CPU.
+Cells of size `cell_size` hash into `table_size` slots; a counting sort (parallel within an env and
+over envs: atomic counts, a blocked prefix sum, a scatter, then each slot put in particle order)
+orders the particles by slot, so that the neighbour lists, and every sum over them, come out in the
+same order on every run: the simulation is deterministic.
 A hash collision brings foreign cells' particles into a slot; they are rejected by comparing cells.
 When a particle has more than `max_neighbours` neighbours, the extra ones are counted in
 `overflow[env]` (and reported by the world) rather than silently dropped.
@@ -17,6 +18,8 @@ import taichi as ti
 
 BRUTE_FORCE_MAX = 96
 """Capacities up to this use the all-pairs search."""
+SCAN_CHUNK = 128
+"""Slots per block of the prefix sum (a power of two, as the table size is)."""
 
 
 def _next_pow2(n: int) -> int:
@@ -60,6 +63,10 @@ class NeighbourGrid:
         self.table_size = _next_pow2(max(2 * self.capacity, 64))
         self.slot_count = ti.field(ti.i32, shape=(num_envs, self.table_size))
         self.slot_start = ti.field(ti.i32, shape=(num_envs, self.table_size))
+        self.slot_fill = ti.field(ti.i32, shape=(num_envs, self.table_size))
+        self.chunk = min(SCAN_CHUNK, self.table_size)  # the prefix sum's blocks of slots
+        self.num_chunks = self.table_size // self.chunk
+        self.chunk_start = ti.field(ti.i32, shape=(num_envs, self.num_chunks))
         self.sorted_index = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.cell = ti.Vector.field(3, ti.i32, shape=(num_envs, self.capacity))
         # slot-sorted copies (contiguous reads in the neighbour scan): packed cell key and position
@@ -109,31 +116,59 @@ class NeighbourGrid:
 
     @ti.kernel
     def _kernel_build_hashed(self, x: ti.template(), num_active: ti.template()):
+        """A counting sort by slot, every stage parallel within an env as well as over envs (a
+        blocked prefix sum over the slots), then the neighbour scan of the 27 cells around each
+        particle. Within a slot the particles stay in index order, as a serial sort leaves them."""
         inv = 1.0 / self.cell_size
         mask = self.table_size - 1
-        for i_env in range(self.num_envs):
-            n = num_active[i_env]
-            for k in range(self.table_size):
-                self.slot_count[i_env, k] = 0
-            for i_p in range(n):
+        chunk = self.chunk
+        for i_env, k in ti.ndrange(self.num_envs, self.table_size):
+            self.slot_count[i_env, k] = 0
+            self.slot_fill[i_env, k] = 0
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):  # count: order-free integer sums
+            if i_p < num_active[i_env]:
                 c = ti.floor(x[i_env, i_p] * inv, ti.i32)
                 s = _hash(c, mask)
                 self.cell[i_env, i_p] = c
                 self.slot[i_env, i_p] = s
-                self.slot_count[i_env, s] += 1
+                ti.atomic_add(self.slot_count[i_env, s], 1)
+        for i_env, i_c in ti.ndrange(self.num_envs, self.num_chunks):  # prefix sum: each chunk's total,
             acc = 0
-            for k in range(self.table_size):
+            for k in range(i_c * chunk, (i_c + 1) * chunk):
+                acc += self.slot_count[i_env, k]
+            self.chunk_start[i_env, i_c] = acc
+        for i_env in range(self.num_envs):  # the chunks' offsets (a short serial scan per env),
+            acc = 0
+            for i_c in range(self.num_chunks):
+                t = self.chunk_start[i_env, i_c]
+                self.chunk_start[i_env, i_c] = acc
+                acc += t
+            self.overflow[i_env] = 0
+        for i_env, i_c in ti.ndrange(self.num_envs, self.num_chunks):  # then each slot's start
+            acc = self.chunk_start[i_env, i_c]
+            for k in range(i_c * chunk, (i_c + 1) * chunk):
                 self.slot_start[i_env, k] = acc
                 acc += self.slot_count[i_env, k]
-                self.slot_count[i_env, k] = 0
-            for i_p in range(n):
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):  # scatter, in any order ...
+            if i_p < num_active[i_env]:
                 s = self.slot[i_env, i_p]
-                k = self.slot_start[i_env, s] + self.slot_count[i_env, s]
-                self.sorted_index[i_env, k] = i_p
+                self.sorted_index[i_env, self.slot_start[i_env, s] + ti.atomic_add(self.slot_fill[i_env, s], 1)] = i_p
+        for i_env, k in ti.ndrange(self.num_envs, self.table_size):  # ... then each slot in index order
+            lo = self.slot_start[i_env, k]
+            for a in range(lo + 1, lo + self.slot_count[i_env, k]):  # insertion sort (a slot holds a few)
+                v = self.sorted_index[i_env, a]
+                b = a
+                while b > lo:
+                    if self.sorted_index[i_env, b - 1] < v:
+                        break
+                    self.sorted_index[i_env, b] = self.sorted_index[i_env, b - 1]
+                    b -= 1
+                self.sorted_index[i_env, b] = v
+        for i_env, k in ti.ndrange(self.num_envs, self.capacity):  # slot-sorted copies
+            if k < num_active[i_env]:
+                i_p = self.sorted_index[i_env, k]
                 self.sorted_key[i_env, k] = _pack(self.cell[i_env, i_p])
                 self.sorted_pos[i_env, k] = x[i_env, i_p]
-                self.slot_count[i_env, s] += 1
-            self.overflow[i_env] = 0
         r2 = self.cell_size * self.cell_size
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:

@@ -487,12 +487,13 @@ class World:
         """Stage: the liquid's neighbour lists for this substep."""
         self.grid.build(self.x, self.num_active)
 
-    def solve_liquid(self):
+    def solve_liquid(self, iteration: int):
         """Stage: the liquid's own constraint (PBF density with the walls' share, or proxy contacts),
-        Jacobi; returns the correction field dx, applied by the particle pass."""
+        Jacobi, in the substep's iteration `iteration`; returns the correction field dx, applied by the
+        particle pass."""
         if self.fluid_mode:
             self.pbf.boundary_density(self)
-            self.pbf.solve_density(self.x, self.num_active, self.grid, apply=False)
+            self.pbf.solve_density(self.x, self.num_active, self.grid, self.h, iteration, apply=False)
             return self.pbf.dx
         self.proxy.solve_contacts(self.x, self.x_prev, self.num_active, self.grid, apply=False)
         return self.proxy.dx
@@ -500,7 +501,7 @@ class World:
     def velocities(self) -> None:
         """Stage: velocities from the substep's positions, then XSPH viscosity (fluid)."""
         self._kernel_velocities()
-        if self.fluid_mode and self.cfg.fluid.xsph_c > 0:
+        if self.fluid_mode and (self.cfg.fluid.xsph_c > 0 or self.cfg.fluid.wall_viscosity > 0):
             self.pbf.xsph(self.x, self.v, self.num_active, self.grid)
 
     def end_step(self) -> None:
@@ -514,8 +515,8 @@ class World:
         for k in range(self.cfg.substeps):
             self.predict(k)
             self.build_neighbours()
-            for _ in range(self.iterations):
-                self._kernel_particle_pass(self.solve_liquid())
+            for i in range(self.iterations):
+                self._kernel_particle_pass(self.solve_liquid(i))
                 if self.has_mug:
                     self._kernel_mug_pass()
             self.velocities()

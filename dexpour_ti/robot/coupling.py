@@ -352,8 +352,8 @@ class RobotInWorld:
             contacts.broad_phase()
             self._kernel_inverse_masses(h, 0 if refresh else 1)
             world.build_neighbours()
-            for _ in range(world.iterations):
-                contacts.iterate(world.solve_liquid())
+            for i in range(world.iterations):
+                contacts.iterate(world.solve_liquid(i))
                 self._kernel_pending()
             self._kernel_apply_impulses(h, 1.0 / (h * h))
             world.velocities()

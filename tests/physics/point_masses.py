@@ -58,8 +58,8 @@ class PointMasses:
             self._move()
             contacts.broad_phase()
             world.build_neighbours()
-            for _ in range(world.iterations):
-                contacts.iterate(world.solve_liquid())
+            for i in range(world.iterations):
+                contacts.iterate(world.solve_liquid(i))
             world.velocities()
             contacts.end_substep()
         world.end_step()
