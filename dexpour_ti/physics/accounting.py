@@ -1,6 +1,8 @@
 """Where the liquid is, per env: particles inside the mug's cavity, inside the bowl's, and elsewhere
-(spilled). A reading of the world's particles and bodies, taken when asked (after a step); the world
-itself keeps no tally, and the containers' cavities are this module's business, not the solver's."""
+(spilled), and the liquid's centroid. A reading of the world's particles and bodies, taken on the
+device when asked (after a step) and read back as a few numbers per env, whatever the particle count;
+the world itself keeps no tally, and the containers' cavities are this module's business, not the
+solver's."""
 
 import numpy as np
 import taichi as ti
@@ -18,6 +20,7 @@ class LiquidAccounting:
         B = world.num_envs
         self.in_mug = ti.field(ti.i32, shape=B)
         self.in_bowl = ti.field(ti.i32, shape=B)
+        self.centroid = ti.Vector.field(3, ti.f32, shape=B)  # of the active particles [m]
         cfg = world.cfg
         self.has_mug, self.has_bowl = cfg.mug is not None, cfg.bowl is not None
         if self.has_mug:
@@ -36,9 +39,14 @@ class LiquidAccounting:
         frame); in the bowl likewise, in the bowl's frame above its stand's foot."""
         r_in, bottom, height = self.mug_cavity
         b_in, b_z, b_t, b_h = self.bowl_cavity
-        for i_env in range(self.world.num_envs):
+        for i_env in range(self.world.num_envs):  # the centroid: summed in particle order (deterministic)
             self.in_mug[i_env] = 0
             self.in_bowl[i_env] = 0
+            n = self.world.num_active[i_env]
+            acc = ti.Vector.zero(ti.f64, 3)
+            for i_p in range(n):
+                acc += ti.cast(self.world.x[i_env, i_p], ti.f64)
+            self.centroid[i_env] = ti.cast(acc / ti.max(n, 1), ti.f32)
         for i_env, i_p in ti.ndrange(self.world.num_envs, self.world.capacity):
             if i_p < self.world.num_active[i_env]:
                 xi = self.world.x[i_env, i_p]
@@ -54,8 +62,10 @@ class LiquidAccounting:
                         ti.atomic_add(self.in_bowl[i_env], 1)
 
     def counts(self) -> dict[str, np.ndarray]:
-        """Per env (num_envs,) ints: particles inside the mug, inside the bowl, elsewhere (spilled), all."""
+        """Per env (num_envs,) ints: particles inside the mug, inside the bowl, elsewhere (spilled), all;
+        and "centroid", (num_envs, 3): the active particles' mean position [m] (0 where none)."""
         self._kernel_count()
         n = self.world.num_active.to_numpy()
         in_mug, in_bowl = self.in_mug.to_numpy(), self.in_bowl.to_numpy()
-        return {"in_mug": in_mug, "in_bowl": in_bowl, "spilled": n - in_mug - in_bowl, "total": n}
+        return {"in_mug": in_mug, "in_bowl": in_bowl, "spilled": n - in_mug - in_bowl, "total": n,
+                "centroid": self.centroid.to_numpy()}

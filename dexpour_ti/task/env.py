@@ -320,11 +320,8 @@ class DexPourVecEnv(VectorEnv):
         touch = self.robot.touch()
         lc = touch["link_contact"]
         finger_touch = np.stack([lc[:, self.finger_of_link == f].any(axis=1) for f in range(4)], axis=1)
-        counts = self.scene.accounting.counts()
-        x = self.world.particle_positions()
-        n = self.world.num_active_particles()
-        active = np.arange(x.shape[1])[None, :] < n[:, None]
-        centroid = (x * active[..., None]).sum(axis=1) / np.maximum(n, 1)[:, None]
+        counts = self.scene.accounting.counts()  # and the liquid's centroid, on the device
+        centroid = counts["centroid"].astype(np.float64)
         acc = (vel - self.mug_vel_prev) / self.ctrl_dt
         self.mug_vel_prev = vel.astype(np.float64)
         rim = np.concatenate([self.bowl_xy, np.full((self.num_envs, 1), self.bowl.rim_height)], axis=1)

@@ -76,7 +76,7 @@ def run():
         out["overflow"] = max(out["overflow"], int(world.neighbour_overflow().max()))
         if k % 45 == 44:  # the particles and bodies, for the independent count
             out["snapshots"].append((world.particle_positions(), world.num_active.to_numpy(), *world.mug_pose(),
-                                     world.bowl_pos.to_numpy(), out["counts"][-1]))
+                                     world.bowl_pos.to_numpy(), out["counts"][-1], c["centroid"]))
     out.update(world=world, cup_count=len(cup), column_count=len(column), force=np.array(out["force"]),
                counts=np.array(out["counts"]), ke=np.array(out["ke"]))
     return out
@@ -144,14 +144,15 @@ def test_pouring_without_bowl_ends_on_the_floor(run):
 
 def test_every_particle_is_kept_and_counted_where_it_is(run):
     """No particle appears or vanishes (the active counts stay the initial ones), every one is finite and
-    inside the world, and the accounting's mug and bowl counts agree with the particles' positions
-    classified here, in numpy, from the cavities' geometry."""
+    inside the world, and the accounting's mug and bowl counts (and the liquid's centroid) agree with
+    the particles' positions classified (averaged) here, in numpy, from the cavities' geometry."""
     world, bowl = run["world"], BowlGeometry()
     half = world.cfg.world_half_extent
-    for x, active, mug_pos, mug_quat, bowl_pos, counts in run["snapshots"]:
+    for x, active, mug_pos, mug_quat, bowl_pos, counts, centroid in run["snapshots"]:
         assert active.tolist() == [run["column_count"]] + [run["cup_count"]] * 4
         for env in range(5):
             p = x[env, : active[env]].astype(np.float64)
+            assert np.allclose(centroid[env], p.mean(axis=0), rtol=0, atol=1e-6)  # the device's reading
             assert np.isfinite(p).all() and (np.abs(p[:, :2]) < half).all() and (p[:, 2] > -0.01).all()
             local = (p - mug_pos[env]) @ scene.quat_to_matrix(mug_quat[env])  # mug frame: R^T (p - origin)
             in_mug = (np.hypot(local[:, 0], local[:, 1]) < MUG.inner_radius) & (local[:, 2] >= MUG.bottom_thickness) \
@@ -162,4 +163,4 @@ def test_every_particle_is_kept_and_counted_where_it_is(run):
             # (float32 positions against float64 here: a particle exactly on a cavity's boundary could differ)
             assert abs(int(in_mug.sum()) - counts[env, 0]) <= 1 and abs(int(in_bowl.sum()) - counts[env, 1]) <= 1, env
     # and the pour moved the liquid from one place to the other: the count checks more than zeros
-    assert run["snapshots"][-1][-1][3, 1] > 0.5 * run["cup_count"] and run["snapshots"][0][-1][1, 0] > 0
+    assert run["snapshots"][-1][-2][3, 1] > 0.5 * run["cup_count"] and run["snapshots"][0][-2][1, 0] > 0

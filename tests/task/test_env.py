@@ -274,3 +274,43 @@ def test_optional_observation_parts(palm_env):
         obs = e.step(a)[0]
     assert obs[0, e.layout["time"]][0] == pytest.approx(3 * e.ctrl_dt / TIME_OBS_SCALE_S)
     np.testing.assert_allclose(obs[0, e.layout["joint_targets"]], e.targets[0], atol=1e-6)
+
+
+
+def _host_reads_of_a_step(env, action) -> list[tuple[int, ...]]:
+    """The shapes of what the env's step copies from Taichi fields to the host (to_numpy), one step
+    after a reset."""
+    import taichi as ti
+
+    classes = (ti.ScalarField, ti.MatrixField)
+    originals = {c: c.to_numpy for c in classes}
+    shapes = []
+
+    def counting(original):
+        def to_numpy(self, *args, **kwargs):
+            out = original(self, *args, **kwargs)
+            shapes.append(out.shape)
+            return out
+        return to_numpy
+
+    env.reset(seed=3)
+    try:
+        for c in classes:
+            c.to_numpy = counting(originals[c])
+        env.step(action)
+    finally:
+        for c in classes:
+            c.to_numpy = originals[c]
+    return shapes
+
+
+def test_host_reads_per_step_do_not_grow_with_the_particles(env):
+    """What a step reads back is a few numbers per env (the liquid's counts and centroid, the robot, the
+    mug), never an array over the particles: the host's share of a step is the same for 32 proxies as
+    for 4000 fluid particles."""
+    shapes = _host_reads_of_a_step(env, np.zeros((2, 23)))
+    capacity = env.world.capacity
+    total = sum(int(np.prod(s)) for s in shapes)
+    print(f"{len(shapes)} reads, {total} numbers per step for {env.num_envs} envs; shapes {sorted(set(shapes))}")
+    assert shapes and all(s[0] == env.num_envs for s in shapes)
+    assert not any(capacity in s[1:] for s in shapes)
