@@ -15,7 +15,8 @@ every 10th step), the substeps between evaluations of the robot's mass matrix an
 (--mass-matrix-substeps, 16: once per control step; 1: every substep), the 23 x 23 factors per env
 and control step (mean over the same steps), and the deepest robot sphere in the mug's solid and in the floor (each env's worst
 over the run, checked every 10 steps: p99 and max over envs, mm).
---profile prints Taichi's kernel profile to stderr and adds the ten costliest kernels to the JSON.
+--profile prints Taichi's kernel profile to stderr and adds the ten costliest kernels to the JSON (each
+kernel's offloaded tasks summed).
 In fluid mode K sets the particle spacing so that a 70 % fill holds >= K particles; in proxy mode
 K is the number of proxy spheres (1-32) of the paper's APA, with the liquid's mass.
 """
@@ -201,18 +202,28 @@ def count_launches(fn) -> int:
 
 
 def top_kernels(n: int) -> list[dict]:
-    """The n offloaded tasks with the most total time in Taichi's kernel profiler."""
+    """The n kernels with the most total time in Taichi's kernel profiler, each kernel's offloaded
+    tasks (Taichi's rows, `<kernel>_c<id>_<k>_kernel_<task>_<type>`) summed: share of the profiled
+    time, launches (its busiest task's count), tasks, mean time per launch."""
+    import re
+
     from taichi.profiler.kernel_profiler import get_default_kernel_profiler
 
     p = get_default_kernel_profiler()
     p._update_records()  # Taichi's own reader (what print_kernel_profiler_info uses)
     p._count_statistics()
-    stats = p._statistical_results  # name -> StatisticalResult (counter, total_time [ms])
+    stats = p._statistical_results  # task name -> StatisticalResult (counter, total_time [ms])
     total = sum(r.total_time for r in stats.values()) or 1.0
-    rows = sorted(stats.values(), key=lambda r: -r.total_time)[:n]
-    return [{"kernel": r.name, "percent": round(100 * r.total_time / total, 1), "calls": r.counter,
-             "mean_ms": round(r.total_time / max(r.counter, 1), 4)} for r in rows]
-
+    kernels: dict[str, dict] = {}
+    for r in stats.values():
+        name = re.sub(r"_c\d+_\d+_kernel_\d+_\w+$", "", r.name)
+        k = kernels.setdefault(name, {"kernel": name, "ms": 0.0, "calls": 0, "tasks": 0})
+        k["ms"] += r.total_time
+        k["calls"] = max(k["calls"], r.counter)
+        k["tasks"] += 1
+    rows = sorted(kernels.values(), key=lambda k: -k["ms"])[:n]
+    return [{"kernel": k["kernel"], "percent": round(100 * k["ms"] / total, 1), "calls": k["calls"],
+             "tasks": k["tasks"], "mean_ms": round(k["ms"] / max(k["calls"], 1), 4)} for k in rows]
 
 if __name__ == "__main__":
     main()

@@ -132,6 +132,10 @@ def main(argv: list[str] | None = None) -> int:
     results = [evaluate(args.policy, args.liquid, f, args.episodes, args.num_envs, args.seed, args.num_spheres,
                         checkpoint=args.checkpoint, episode_seconds=args.episode_seconds, device=device) for f in fills]
     result = results[0] if len(results) == 1 else {"table": results}
+    from dexpour_ti.provenance import provenance
+
+    result = {**result, "command": ["train/eval.py", *(sys.argv[1:] if argv is None else argv)],
+              "provenance": provenance(args.backend, str(device))}
     text = json.dumps(result, indent=1)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

@@ -21,9 +21,17 @@ def _eval_module():
 
 
 def test_random_policy_json(tmp_path):
+    """The command line's JSON: the metrics, the command that made it and its provenance (commit,
+    backend, library versions)."""
     ev = _eval_module()
-    out = ev.evaluate("random", "proxy", 0.5, episodes=3, num_envs=2, seed=0, num_spheres=1, progress=False,
-                      episode_seconds=0.1)
+    argv = ["--policy", "random", "--liquid", "proxy", "--fill", "0.5", "--episodes", "3", "--num-envs", "2",
+            "--seed", "0", "--num-spheres", "1", "--episode-seconds", "0.1", "--json", str(tmp_path / "e.json")]
+    assert ev.main(argv) == 0
+    out = json.loads((tmp_path / "e.json").read_text())
+    assert out["command"] == ["train/eval.py", *argv]
+    assert out["provenance"]["backend"] == "taichi-cpu" and out["provenance"]["versions"]["taichi"]
+    commit = out["provenance"]["commit"]  # (a tree with uncommitted changes says so: "+dirty")
+    assert commit is None or len(commit.removesuffix("+dirty")) == 40
     for key in ("policy", "liquid", "fill", "episodes", "transfer_efficiency", "spilled_fraction", "align_success",
                 "grasp_success", "rmse_cup_acc", "mean_episode_steps", "per_episode"):
         assert key in out, key
