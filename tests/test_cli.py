@@ -28,6 +28,7 @@ SCRIPTS = {
     "bench/robustness.py": ("backend", "liquid", "seed", "json"),
     "bench/kinematics.py": ("backend", "json"),
     "bench/train_cost.py": ("backend", "json", "device"),
+    "bench/thread_pool.py": ("backend", "json"),
 }
 BAD = {"backend": "taichi-gpu", "liquid": "water", "seed": "five", "device": "tpu"}
 #: positional arguments a script needs before its options are looked at
