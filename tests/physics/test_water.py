@@ -113,8 +113,8 @@ def test_water_slips_on_the_floor():
         world.step()
     v = world.particle_velocities()[:, 0]
     # the walls' viscosity: v' = -c (rho_b / rho0) v per substep, rho_b of a particle touching the floor
-    rho_b = float(world.pbf.rho_table.to_numpy()[0] * 0.0 + np.interp(0.005, np.arange(world.pbf.table_size)
-                  * world.pbf.table_step, world.pbf.rho_table.to_numpy()))
+    table = world.pbf.rho_table.to_numpy()
+    rho_b = float(np.interp(0.005, np.arange(world.pbf.table_size) * world.pbf.table_step, table))
     expected = (1.0 - cfg.fluid.wall_viscosity * rho_b / world.pbf.rho0) ** (30 * cfg.substeps)
     print(f"sliding particle: {v[0, 0]:.4f} m/s after 0.5 s (viscous decay alone: {expected:.4f})")
     assert abs(v[0, 0] - expected) < 0.01 and abs(v[0, 2]) < 1e-3
