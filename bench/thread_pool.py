@@ -1,13 +1,15 @@
-"""How many cores Taichi's CPU thread pool keeps busy for a kernel of a given length; prints one JSON object.
+"""How many cores Taichi's CPU thread pool keeps busy, by loop shape and kernel length; prints one JSON object.
 
-    python bench/thread_pool.py --backend taichi-cpu --json OUT
+    python bench/thread_pool.py --backend taichi-cpu [--taichi-default-loops] --json OUT
 
-One parallel loop over 256 x 32 items (the shape of the robot scene's particle stages) whose body
-costs `work` inner steps, launched `--launches` times for each work size. Keys: backend,
-threads (Taichi's CPU threads), rows: work, ms_per_launch, cores_busy (the process's CPU seconds per
-wall second over the launches). A kernel of about a millisecond, as most of the robot scene's are,
-can keep fewer cores busy than a long one: the pool wakes its workers through a condition variable,
-and a worker that wakes late finds the tasks taken.
+Two parallel loops of the robot scene's shapes, each at several body costs (`work` inner steps per item),
+launched `--launches` times: `items`, one loop over 256 x 32 items (envs x particles), and `envs`, one loop
+over 256 envs whose body walks 32 items in turn (as the kinematics, the dynamics and the mug's pass do).
+Keys: backend, threads, taichi_default_loops, rows: loop, work, ms_per_launch, cores_busy (the process's
+CPU seconds per wall second over the launches). With --taichi-default-loops Taichi's own CPU loop pass
+stays on (`make_cpu_multithreading_loop`: each loop cut into one block per thread of at least 512
+iterations), and the `envs` loop runs on one core whatever its length; the project turns the pass off
+(`dexpour_ti.backend.cpu_loop_options`).
 """
 
 import os
@@ -21,40 +23,63 @@ from _emit import emit
 
 from dexpour_ti import backend, cli
 
-WORK = (10, 30, 100, 300, 1000, 3000)
-"""Inner steps per item: from a fraction of a millisecond per launch to about a hundred."""
+WORK = (10, 30, 100, 300, 1000)
+"""Inner steps per item: from a fraction of a millisecond per launch to about fifty."""
+ENVS, ITEMS = 256, 32
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = cli.parser(__doc__, json=True)
     parser.add_argument("--launches", type=cli.positive_int, default=20)
+    parser.add_argument("--taichi-default-loops", action="store_true",
+                        help="keep Taichi's make_cpu_multithreading_loop pass (its own cache directory)")
     args = cli.parse(parser, argv)
+    if args.taichi_default_loops and args.backend != "taichi-cpu":
+        parser.error("--taichi-default-loops is a CPU option")
     backend.init_backend(args.backend)
     import taichi as ti
 
-    x = ti.Vector.field(3, ti.f32, shape=(256, 32))
+    from taichi.lang import impl
+
+    if args.taichi_default_loops:  # the project's init turned the pass off; compile these kernels with it
+        impl.current_cfg().make_cpu_multithreading_loop = True
+        impl.current_cfg().offline_cache = False  # the cache key does not tell the two builds apart
+
+    x = ti.Vector.field(3, ti.f32, shape=(ENVS, ITEMS))
 
     @ti.kernel
-    def work(steps: ti.i32):
-        for i, j in ti.ndrange(256, 32):
+    def items(steps: ti.i32):
+        for i, j in ti.ndrange(ENVS, ITEMS):
             s = x[i, j]
             for _ in range(steps):
                 s = s * 0.999 + ti.sin(s)
             x[i, j] = s
 
+    @ti.kernel
+    def envs(steps: ti.i32):
+        for i in range(ENVS):
+            for j in range(ITEMS):
+                s = x[i, j]
+                for _ in range(steps):
+                    s = s * 0.999 + ti.sin(s)
+                x[i, j] = s
+
     rows = []
-    for steps in WORK:
-        work(steps)  # compile, warm up
-        ti.sync()
-        t0, c0 = time.perf_counter(), time.process_time()
-        for _ in range(args.launches):
-            work(steps)
-        ti.sync()
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        rows.append(
-            {"work": steps, "ms_per_launch": round(1e3 * wall / args.launches, 3), "cores_busy": round(cpu / wall, 2)}
-        )
-    emit({"backend": args.backend, "threads": os.cpu_count(), "launches": args.launches, "rows": rows}, args.json)
+    for loop, kernel in (("items", items), ("envs", envs)):
+        for steps in WORK:
+            kernel(steps)  # compile, warm up
+            ti.sync()
+            t0, c0 = time.perf_counter(), time.process_time()
+            for _ in range(args.launches):
+                kernel(steps)
+            ti.sync()
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            rows.append({"loop": loop, "work": steps, "ms_per_launch": round(1e3 * wall / args.launches, 3),
+                         "cores_busy": round(cpu / wall, 2)})
+    emit({"backend": args.backend, "threads": os.cpu_count(), "launches": args.launches,
+          "taichi_default_loops": args.taichi_default_loops,
+          "make_cpu_multithreading_loop": bool(impl.current_cfg().make_cpu_multithreading_loop), "rows": rows},
+         args.json)
 
 
 if __name__ == "__main__":

@@ -43,12 +43,33 @@ def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet:
 
         arch = ti.cpu if name == "taichi-cpu" else ti.cuda
         ti.init(arch=arch, debug=debug, random_seed=random_seed, log_level=ti.WARN if quiet else ti.INFO,
-                kernel_profiler=kernel_profiler)
+                kernel_profiler=kernel_profiler, **cpu_loop_options(arch == ti.cpu))
         actual = ti.lang.impl.current_cfg().arch
     if actual != arch:
         raise RuntimeError(f"backend {name!r} requested but Taichi started on {actual}; is a CUDA GPU available?")
     _current = name
     return name
+
+
+def cpu_loop_options(cpu: bool) -> dict:
+    """ti.init options that let a loop over a few hundred envs use every core.
+
+    Taichi's CPU backend by default cuts each parallel range-for into one block per thread of at least
+    512 iterations (its `make_cpu_multithreading_loop` pass), so every loop over <= 512 envs (the
+    kinematics, the dynamics, the mug's pass, ...) runs on one core. Without the pass the thread pool
+    hands out blocks of 32 iterations to whichever thread is free (`bench/thread_pool.py --loop env`).
+    Taichi's offline-cache key does not include the option, so these kernels get a cache of their own:
+    a kernel cached with the pass on would otherwise be loaded as it is. TI_OFFLINE_CACHE_FILE_PATH, if
+    set, is used as given."""
+    if not cpu:
+        return {}
+    import taichi as ti
+
+    opts: dict = {"make_cpu_multithreading_loop": False}
+    if not os.environ.get("TI_OFFLINE_CACHE_FILE_PATH"):
+        default = ti.lang.impl.default_cfg().offline_cache_file_path
+        opts["offline_cache_file_path"] = os.path.join(default, "dexpour_ti-dynamic-loops")
+    return opts
 
 
 def ensure_backend() -> str:
