@@ -33,6 +33,11 @@ def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet:
         if _current != name:
             raise RuntimeError(f"Taichi already initialised with {_current!r}; cannot switch to {name!r}")
         return name
+    if sys.stdout is sys.__stdout__ and "taichi" not in sys.modules:
+        # Taichi routes kernel prints through a Python buffer, emptied after every launch (a print call
+        # each, ~10 us), when stdout is not the console at its import, as under the redirect below; in a
+        # console it needs none. A notebook's stdout is not the console and keeps the buffer.
+        os.environ.setdefault("TI_ENABLE_PYBUF", "0")
     redirect = contextlib.redirect_stdout(sys.stderr) if quiet else contextlib.nullcontext()
     with redirect:
         import taichi as ti
