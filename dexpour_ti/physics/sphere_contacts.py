@@ -96,20 +96,31 @@ class SphereContacts:
         self._kernel_begin_substep()
 
     def iterate(self, dx) -> None:
-        """One iteration of the contacts, after the liquid's own constraint gave its correction dx:
-        per particle (dx, statics, spheres, mug), spheres vs the mug and vs the statics, then the
-        impulses on the mug summed and applied and the mug vs the statics."""
-        self._kernel_particle_pass(dx)
-        if self.world.has_mug:
-            self._kernel_mug_contacts()
-        self._kernel_static_contacts()
-        self._kernel_mug_pass()
+        """One iteration of the contacts, after the liquid's own constraint gave its correction dx (one
+        launch: `func_iterate`)."""
+        self._kernel_iterate(dx)
 
     def end_substep(self) -> None:
         """The spheres' start of the next substep; a sliding contact's anchor moves with the slider."""
         self._kernel_end_substep()
 
     # ------------------------------------------------------------------ kernels
+    @ti.func
+    def func_iterate(self, dx: ti.template()):
+        """One iteration of the contacts, its stages in order, each a parallel loop of its own: per
+        particle (dx, statics, spheres, mug), spheres vs the mug and vs the statics, then the impulses
+        on the mug summed and applied and the mug vs the statics. A caller's kernel may add its own
+        stages after these (one launch instead of one per stage)."""
+        self._func_particle_pass(dx)
+        if ti.static(self.world.has_mug):
+            self._func_mug_contacts()
+        self._func_static_contacts()
+        self._func_mug_pass()
+
+    @ti.kernel
+    def _kernel_iterate(self, dx: ti.template()):
+        self.func_iterate(dx)
+
     @ti.kernel
     def _kernel_begin_step(self):
         """Clear the step's records; an env whose mug was placed (World.set_mug_pose) drops its contacts."""
@@ -194,8 +205,8 @@ class SphereContacts:
             self.rs_static_near_count[i_env] = n_static
             self.rs_listed_count[i_env] = n_any
 
-    @ti.kernel
-    def _kernel_mug_contacts(self):
+    @ti.func
+    def _func_mug_contacts(self):
         """Spheres vs the mug (two-way through the spheres' effective inverse mass).
 
         Friction is anchored: while a contact sticks, the tangential displacement is measured from the
@@ -340,8 +351,8 @@ class SphereContacts:
             d = ti.min(d, dw)
         return d
 
-    @ti.kernel
-    def _kernel_static_contacts(self):
+    @ti.func
+    def _func_static_contacts(self):
         """Spheres vs the static shapes (floor, stand, bowl): a sphere that overlaps one is pushed out by
         an impulse along the shape's normal through its own effective inverse mass (the shape does not
         move), dlam = min(depth, allowed) / (n^T W n); the body feels it as every other contact impulse.
@@ -392,8 +403,8 @@ class SphereContacts:
         self.p_rs_index[i_env, i_p] = best
         self.p_rs_imp[i_env, i_p] = imp
 
-    @ti.kernel
-    def _kernel_particle_pass(self, dx: ti.template()):
+    @ti.func
+    def _func_particle_pass(self, dx: ti.template()):
         """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction dx, the static shapes,
         the spheres, the mug (two-way). Each stage reads only this particle and bodies that none of
         them moves, so one launch does what four did."""
@@ -412,8 +423,8 @@ class SphereContacts:
                     world.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
                     world.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
 
-    @ti.kernel
-    def _kernel_mug_pass(self):
+    @ti.func
+    def _func_mug_pass(self):
         """Serial per env, in a fixed order: the particles' impulses on the spheres summed; then (with a
         mug) the particles' and the spheres' impulses on the mug summed and applied (the supports' share
         booked as theirs), and the mug vs the static shapes."""

@@ -62,7 +62,7 @@ class RobotInWorld:
         self.h = world.cfg.dt
         self.gravity_compensation = gravity_compensation
         self.jac = ti.Vector.field(3, ti.f64, shape=(B, model.num_spheres, model.dof))  # d centre / d q_j, listed
-        self.pushed = ti.field(ti.i32, shape=B)  # _kernel_pending found impulses: jn, work hold their response
+        self.pushed = ti.field(ti.i32, shape=B)  # _func_pending found impulses: jn, work hold their response
         self.push_dir = ti.field(ti.i32, shape=(B, model.dof))  # sign of the last contact step dq per joint
         self.limit_clamps = ti.field(ti.i32, shape=B)  # joints a contact impulse pushed onto a stop, this step
         self.tau_contact = ti.field(ti.f64, shape=(B, model.dof))  # sums over the step's substeps [N m]:
@@ -101,14 +101,14 @@ class RobotInWorld:
         """The substep's contact impulses on the spheres move the articulation now (XPBD: the position
         change and the velocity change dq / h of one impulse): dq = A^-1 sum_s J_s^T P_s through the
         implicit system's factor (the whole chain: a finger's push moves the arm, and back), so a sphere
-        ends where the last iteration's `_kernel_pending` put it. A joint the step would push past its
+        ends where the last iteration's `_func_pending` put it. A joint the step would push past its
         stop stops there (counted: `limit_clamps`). Then the env's kinematics and sphere centres are current again.
         Serial per env."""
         D = ti.static(self.dyn.dof)
         for i_env, i_d in ti.ndrange(self.num_envs, D):
             self.tau_drive[i_env, i_d] += self.dyn.applied[i_env, i_d]
         for i_env in range(self.num_envs):
-            if self.pushed[i_env] == 0:  # (jn and work: the last iteration's _kernel_pending, the same impulses)
+            if self.pushed[i_env] == 0:  # (jn and work: the last iteration's _func_pending, the same impulses)
                 for j in range(D):
                     self.push_dir[i_env, j] = 0
                 continue
@@ -159,7 +159,14 @@ class RobotInWorld:
         return pushed
 
     @ti.kernel
-    def _kernel_pending(self):
+    def _kernel_iteration(self, dx: ti.template()):
+        """One iteration of the contacts after the liquid's correction dx, then where its impulses move
+        the spheres: one launch."""
+        self.contacts.func_iterate(dx)
+        self._func_pending()
+
+    @ti.func
+    def _func_pending(self):
         """After each iteration: where the impulses so far will move each listed sphere, J_s A^-1
         sum_t J_t^T P_t, so the next iteration sees every sphere of the chain moved by every push on it
         (two fingertip spheres pushed at once do not each resolve the same overlap)."""
@@ -197,6 +204,10 @@ class RobotInWorld:
 
     @ti.kernel
     def _kernel_sphere_positions(self):
+        self._func_sphere_positions()
+
+    @ti.func
+    def _func_sphere_positions(self):
         """The spheres' centres for the solve, from the current kinematics."""
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
             self.contacts.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
@@ -353,8 +364,7 @@ class RobotInWorld:
             self._kernel_inverse_masses(h, 0 if refresh else 1)
             world.build_neighbours()
             for i in range(world.iterations):
-                contacts.iterate(world.solve_liquid(i))
-                self._kernel_pending()
+                self._kernel_iteration(world.solve_liquid(i))
             self._kernel_apply_impulses(h, 1.0 / (h * h))
             world.velocities()
             contacts.end_substep()
@@ -378,9 +388,18 @@ class RobotInWorld:
     def _articulation_step(self, mass_matrix: bool) -> None:
         """The articulation's implicit step from the current kinematics (the previous substep's, or the
         step's first forward pass), M(q) evaluated anew or kept, then the spheres' centres from the new pose."""
-        self.dyn.step(self.h, forward=False, mass_matrix=mass_matrix)
-        self.kin._kernel_forward()
-        self._kernel_sphere_positions()
+        if mass_matrix:
+            self.dyn.evaluate_mass_matrix()
+        self._kernel_articulation_step(self.h, 1, 1, 0 if mass_matrix else 1)
+
+    @ti.kernel
+    def _kernel_articulation_step(self, h: ti.f64, drive: ti.i32, enforce_limits: ti.i32, reuse: ti.i32):
+        """`dyn.step(h, forward=False)`, then the kinematics and the spheres' centres at the new pose: one
+        launch."""
+        self.dyn.func_step(h, drive, enforce_limits, reuse)
+        for i_env in range(self.num_envs):
+            self.kin.forward_env(i_env)
+        self._func_sphere_positions()
 
     def snapshot(self) -> dict[str, dict]:
         """The whole scene's state (world, contacts, articulation, coupler), copied out."""

@@ -121,6 +121,10 @@ class ArticulationDynamics:
     @ti.kernel
     def _kernel_rnea(self, qdd: ti.template(), with_velocity: ti.i32, with_gravity: ti.i32):
         """tau = M qdd + [C qd] + [g] for the current q, qd (RNEA, serial per env over the links)."""
+        self._func_rnea(qdd, with_velocity, with_gravity)
+
+    @ti.func
+    def _func_rnea(self, qdd: ti.template(), with_velocity, with_gravity):
         g = self.g[None]
         for i_env in range(self.num_envs):
             for i_l in range(self.num_links):
@@ -208,8 +212,23 @@ class ArticulationDynamics:
         for I in ti.grouped(field):
             field[I] = 0.0
 
+    @ti.func
+    def func_step(self, h, drive, enforce_limits, reuse):
+        """The implicit step's stages after M (`step`'s, each a parallel loop; a caller's kernel may add
+        its own): the bias forces b = C qd + g (RNEA with qdd = 0), then the system solved and integrated."""
+        for I in ti.grouped(self.qdd):
+            self.qdd[I] = 0.0
+        self._func_rnea(self.qdd, 1, 1)
+        for I in ti.grouped(self.bias):
+            self.bias[I] = self.tau[I]
+        self._func_solve_step(h, drive, enforce_limits, reuse)
+
     @ti.kernel
-    def _kernel_solve_step(self, h: ti.f64, drive: ti.i32, enforce_limits: ti.i32, reuse: ti.i32):
+    def _kernel_step(self, h: ti.f64, drive: ti.i32, enforce_limits: ti.i32, reuse: ti.i32):
+        self.func_step(h, drive, enforce_limits, reuse)
+
+    @ti.func
+    def _func_solve_step(self, h, drive, enforce_limits, reuse):
         """Build the implicit system, Cholesky-solve for qdd, integrate (semi-implicit Euler). With reuse,
         an env whose drives are at their effort limits in the same pattern as when A was last factored
         keeps that factor (M unchanged since): the system is the same matrix."""
@@ -329,11 +348,12 @@ class ArticulationDynamics:
         if forward:
             self.kin._kernel_forward()
         if mass_matrix:
-            self._kernel_crba()
-        self._kernel_zero(self.qdd)
-        self._kernel_rnea(self.qdd, 1, 1)
-        self.bias.copy_from(self.tau)
-        self._kernel_solve_step(h, int(drive), int(enforce_limits), 0 if mass_matrix else 1)
+            self.evaluate_mass_matrix()
+        self._kernel_step(h, int(drive), int(enforce_limits), 0 if mass_matrix else 1)
+
+    def evaluate_mass_matrix(self) -> None:
+        """M(q) (CRBA) from the current kinematics, for the steps that keep it (`step(mass_matrix=False)`)."""
+        self._kernel_crba()
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """(q [rad], qd [rad/s]), each (num_envs, 23)."""
