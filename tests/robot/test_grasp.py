@@ -69,10 +69,12 @@ def test_proxy_grasp_lifts_by_friction(proxy_run):
     _report_contacts("proxy grasp", proxy_run, envs)
     assert m["lift_m"].min() > 0.25  # the palm rose 0.3 m; every mug came along
     assert m["particles_lost"].max() == 0
-    # median: the hold as it usually is; worst: a mug turned in the palm, not dropped or spun
-    assert np.median(m["slip_m"]) < 3e-3 and m["slip_m"].max() < 15e-3
-    assert np.median(m["rotation_in_palm_deg"]) < 2.0 and m["rotation_in_palm_deg"].max() < 12.0
-    assert np.median(m["tilt_deg"]) < 5.0 and m["tilt_deg"].max() < 15.0
+    # median: the hold as it usually is; worst: a mug turned in the palm, not dropped or spun. The same
+    # code gives different medians on different x86 CPUs (the rounding decides which placements creep):
+    # 2.41 mm / 1.26 deg / 3.5 deg on one, 3.47 mm / 2.39 deg / 4.9 deg on an AMD Zen 3 (README, "Grasp")
+    assert np.median(m["slip_m"]) < 5e-3 and m["slip_m"].max() < 15e-3
+    assert np.median(m["rotation_in_palm_deg"]) < 4.0 and m["rotation_in_palm_deg"].max() < 12.0
+    assert np.median(m["tilt_deg"]) < 7.0 and m["tilt_deg"].max() < 15.0
     assert not proxy_run.world.blown_up_envs().any()
     assert proxy_run.deepest[list(envs)].max() < 1e-3  # no sphere sank a millimetre into a mug (nothing projects)
     _assert_unclamped(proxy_run, envs)
