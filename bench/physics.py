@@ -204,7 +204,8 @@ def count_launches(fn) -> int:
 def top_kernels(n: int) -> list[dict]:
     """The n kernels with the most total time in Taichi's kernel profiler, each kernel's offloaded
     tasks (Taichi's rows, `<kernel>_c<id>_<k>_kernel_<task>_<type>`) summed: share of the profiled
-    time, launches (its busiest task's count), tasks, mean time per launch."""
+    time, launches (its busiest task's count), tasks, mean time per launch, and each task's share in the
+    kernel's order (a fused kernel's stages: its top-level loops, 0 first)."""
     import re
 
     from taichi.profiler.kernel_profiler import get_default_kernel_profiler
@@ -217,13 +218,16 @@ def top_kernels(n: int) -> list[dict]:
     kernels: dict[str, dict] = {}
     for r in stats.values():
         name = re.sub(r"_c\d+_\d+_kernel_\d+_\w+$", "", r.name)
-        k = kernels.setdefault(name, {"kernel": name, "ms": 0.0, "calls": 0, "tasks": 0})
+        task = re.search(r"_kernel_(\d+)_\w+$", r.name)
+        k = kernels.setdefault(name, {"kernel": name, "ms": 0.0, "calls": 0, "tasks": 0, "task_ms": {}})
         k["ms"] += r.total_time
         k["calls"] = max(k["calls"], r.counter)
         k["tasks"] += 1
+        k["task_ms"][int(task.group(1)) if task else k["tasks"] - 1] = r.total_time
     rows = sorted(kernels.values(), key=lambda k: -k["ms"])[:n]
     return [{"kernel": k["kernel"], "percent": round(100 * k["ms"] / total, 1), "calls": k["calls"],
-             "tasks": k["tasks"], "mean_ms": round(k["ms"] / max(k["calls"], 1), 4)} for k in rows]
+             "tasks": k["tasks"], "mean_ms": round(k["ms"] / max(k["calls"], 1), 4),
+             "task_percent": [round(100 * k["task_ms"][t] / total, 1) for t in sorted(k["task_ms"])]} for k in rows]
 
 if __name__ == "__main__":
     main()
