@@ -395,11 +395,12 @@ class RobotInWorld:
     @ti.kernel
     def _kernel_articulation_step(self, h: ti.f64, drive: ti.i32, enforce_limits: ti.i32, reuse: ti.i32):
         """`dyn.step(h, forward=False)`, then the kinematics and the spheres' centres at the new pose: one
-        launch."""
-        self.dyn.func_step(h, drive, enforce_limits, reuse)
+        launch, one loop over the envs (each env's stages in turn)."""
         for i_env in range(self.num_envs):
+            self.dyn.func_step_env(i_env, h, drive, enforce_limits, reuse)
             self.kin.forward_env(i_env)
-        self._func_sphere_positions()
+            for i_s in range(self.num_spheres):
+                self.contacts.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
 
     def snapshot(self) -> dict[str, dict]:
         """The whole scene's state (world, contacts, articulation, coupler), copied out."""

@@ -125,46 +125,51 @@ class ArticulationDynamics:
 
     @ti.func
     def _func_rnea(self, qdd: ti.template(), with_velocity, with_gravity):
-        g = self.g[None]
         for i_env in range(self.num_envs):
-            for i_l in range(self.num_links):
-                rot = self.kin.link_rot[i_env, i_l]
-                o = self.kin.link_pos[i_env, i_l]
-                w = ti.Vector.zero(ti.f64, 3)
-                al = ti.Vector.zero(ti.f64, 3)
-                a = -g * with_gravity  # gravity as an upward acceleration of the base
-                i_p = self.kin.link_parent[i_l]
-                if i_p >= 0:
-                    r = o - self.kin.link_pos[i_env, i_p]
-                    wp, alp = self.omega[i_env, i_p], self.alpha[i_env, i_p]
-                    w, al = wp, alp
-                    a = self.acc[i_env, i_p] + alp.cross(r) + wp.cross(wp.cross(r))
-                i_d = self.kin.link_dof[i_l]
-                if i_d >= 0:
-                    s = rot @ self.kin.link_axis[i_l]
-                    v = self.qd[i_env, i_d] * with_velocity
-                    al += s * qdd[i_env, i_d] + w.cross(s * v)
-                    w += s * v
-                self.omega[i_env, i_l] = w
-                self.alpha[i_env, i_l] = al
-                self.acc[i_env, i_l] = a
-                c = rot @ self.com[i_l]
-                ac = a + al.cross(c) + w.cross(w.cross(c))
-                iw = rot @ self.inertia[i_l] @ rot.transpose()
-                f = self.mass[i_l] * ac
-                self.force[i_env, i_l] = f
-                self.moment[i_env, i_l] = iw @ al + w.cross(iw @ w) + c.cross(f)
-            for k in range(self.num_links):
-                i_l = self.num_links - 1 - k
-                i_d = self.kin.link_dof[i_l]
-                if i_d >= 0:
-                    s = self.kin.link_rot[i_env, i_l] @ self.kin.link_axis[i_l]
-                    self.tau[i_env, i_d] = s.dot(self.moment[i_env, i_l])
-                i_p = self.kin.link_parent[i_l]
-                if i_p >= 0:
-                    r = self.kin.link_pos[i_env, i_l] - self.kin.link_pos[i_env, i_p]
-                    self.force[i_env, i_p] += self.force[i_env, i_l]
-                    self.moment[i_env, i_p] += self.moment[i_env, i_l] + r.cross(self.force[i_env, i_l])
+            self._func_rnea_env(qdd, i_env, with_velocity, with_gravity)
+
+    @ti.func
+    def _func_rnea_env(self, qdd: ti.template(), i_env, with_velocity, with_gravity):
+        """RNEA of env i_env: the links outward (velocities, accelerations, forces), then inward (torques)."""
+        g = self.g[None]
+        for i_l in range(self.num_links):
+            rot = self.kin.link_rot[i_env, i_l]
+            o = self.kin.link_pos[i_env, i_l]
+            w = ti.Vector.zero(ti.f64, 3)
+            al = ti.Vector.zero(ti.f64, 3)
+            a = -g * with_gravity  # gravity as an upward acceleration of the base
+            i_p = self.kin.link_parent[i_l]
+            if i_p >= 0:
+                r = o - self.kin.link_pos[i_env, i_p]
+                wp, alp = self.omega[i_env, i_p], self.alpha[i_env, i_p]
+                w, al = wp, alp
+                a = self.acc[i_env, i_p] + alp.cross(r) + wp.cross(wp.cross(r))
+            i_d = self.kin.link_dof[i_l]
+            if i_d >= 0:
+                s = rot @ self.kin.link_axis[i_l]
+                v = self.qd[i_env, i_d] * with_velocity
+                al += s * qdd[i_env, i_d] + w.cross(s * v)
+                w += s * v
+            self.omega[i_env, i_l] = w
+            self.alpha[i_env, i_l] = al
+            self.acc[i_env, i_l] = a
+            c = rot @ self.com[i_l]
+            ac = a + al.cross(c) + w.cross(w.cross(c))
+            iw = rot @ self.inertia[i_l] @ rot.transpose()
+            f = self.mass[i_l] * ac
+            self.force[i_env, i_l] = f
+            self.moment[i_env, i_l] = iw @ al + w.cross(iw @ w) + c.cross(f)
+        for k in range(self.num_links):
+            i_l = self.num_links - 1 - k
+            i_d = self.kin.link_dof[i_l]
+            if i_d >= 0:
+                s = self.kin.link_rot[i_env, i_l] @ self.kin.link_axis[i_l]
+                self.tau[i_env, i_d] = s.dot(self.moment[i_env, i_l])
+            i_p = self.kin.link_parent[i_l]
+            if i_p >= 0:
+                r = self.kin.link_pos[i_env, i_l] - self.kin.link_pos[i_env, i_p]
+                self.force[i_env, i_p] += self.force[i_env, i_l]
+                self.moment[i_env, i_p] += self.moment[i_env, i_l] + r.cross(self.force[i_env, i_l])
 
     @ti.kernel
     def _kernel_crba(self):
@@ -213,79 +218,80 @@ class ArticulationDynamics:
             field[I] = 0.0
 
     @ti.func
-    def func_step(self, h, drive, enforce_limits, reuse):
-        """The implicit step's stages after M (`step`'s, each a parallel loop; a caller's kernel may add
-        its own): the bias forces b = C qd + g (RNEA with qdd = 0), then the system solved and integrated."""
-        for I in ti.grouped(self.qdd):
-            self.qdd[I] = 0.0
-        self._func_rnea(self.qdd, 1, 1)
-        for I in ti.grouped(self.bias):
-            self.bias[I] = self.tau[I]
-        self._func_solve_step(h, drive, enforce_limits, reuse)
+    def func_step_env(self, i_env, h, drive, enforce_limits, reuse):
+        """The implicit step of env i_env after M (`step`'s; called in a loop over the envs, a caller's
+        kernel may add its own per-env stages to that loop): the bias forces b = C qd + g (RNEA with
+        qdd = 0), then the system solved and integrated."""
+        for i in range(self.dof):
+            self.qdd[i_env, i] = 0.0
+        self._func_rnea_env(self.qdd, i_env, 1, 1)
+        for i in range(self.dof):
+            self.bias[i_env, i] = self.tau[i_env, i]
+        self._func_solve_step_env(i_env, h, drive, enforce_limits, reuse)
 
     @ti.kernel
     def _kernel_step(self, h: ti.f64, drive: ti.i32, enforce_limits: ti.i32, reuse: ti.i32):
-        self.func_step(h, drive, enforce_limits, reuse)
+        for i_env in range(self.num_envs):
+            self.func_step_env(i_env, h, drive, enforce_limits, reuse)
 
     @ti.func
-    def _func_solve_step(self, h, drive, enforce_limits, reuse):
-        """Build the implicit system, Cholesky-solve for qdd, integrate (semi-implicit Euler). With reuse,
-        an env whose drives are at their effort limits in the same pattern as when A was last factored
-        keeps that factor (M unchanged since): the system is the same matrix."""
+    def _func_solve_step_env(self, i_env, h, drive, enforce_limits, reuse):
+        """Env i_env: build the implicit system, Cholesky-solve for qdd, integrate (semi-implicit Euler).
+        With reuse, an env whose drives are at their effort limits in the same pattern as when A was last
+        factored keeps that factor (M unchanged since): the system is the same matrix."""
         D = ti.static(self.dof)
-        for i_env in range(self.num_envs):
-            explicit = 0  # bit i: joint i's drive adds no implicit stiffness or damping (at its effort limit)
-            if drive == 0:  # bit TORQUE_MODE_BIT: torque mode (the joint damping explicit too)
-                explicit = 1 << TORQUE_MODE_BIT
-            for i in range(D):
-                tau = self.tau_ff[i_env, i] - self.damping[i] * self.qd[i_env, i]
-                if drive == 1:
-                    q, v = self.q[i_env, i], self.qd[i_env, i]
-                    pd = self.kp[i] * (self.target[i_env, i] - q - h * v) - self.kd[i] * v
-                    lim = self.effort[i]
-                    if ti.abs(pd) > lim:
-                        pd = ti.min(ti.max(pd, -lim), lim)
-                        explicit |= 1 << i
-                    self.applied[i_env, i] = pd
-                    tau += pd
-                else:
-                    lim = self.effort[i]
-                    tau = ti.min(ti.max(self.tau_ff[i_env, i], -lim), lim) - self.damping[i] * self.qd[i_env, i]
-                    self.applied[i_env, i] = tau
+        explicit = 0  # bit i: joint i's drive adds no implicit stiffness or damping (at its effort limit)
+        if drive == 0:  # bit TORQUE_MODE_BIT: torque mode (the joint damping explicit too)
+            explicit = 1 << TORQUE_MODE_BIT
+        for i in range(D):
+            tau = self.tau_ff[i_env, i] - self.damping[i] * self.qd[i_env, i]
+            if drive == 1:
+                q, v = self.q[i_env, i], self.qd[i_env, i]
+                pd = self.kp[i] * (self.target[i_env, i] - q - h * v) - self.kd[i] * v
+                lim = self.effort[i]
+                if ti.abs(pd) > lim:
+                    pd = ti.min(ti.max(pd, -lim), lim)
                     explicit |= 1 << i
-                self.rhs[i_env, i] = tau - self.bias[i_env, i]
-            if reuse == 0 or explicit != self.factor_explicit[i_env]:
-                for i in range(D):
-                    for j in range(D):
-                        self.A[i_env, i, j] = self.M[i_env, i, j]
-                    kd = ti.cast(0.0, ti.f64)  # implicit damping and stiffness of the drive (drive mode)
-                    kp = ti.cast(0.0, ti.f64)
-                    if drive == 1:
-                        kd = self.damping[i]
-                        if (explicit >> i) & 1 == 0:
-                            kd += self.kd[i]
-                            kp = self.kp[i]
-                    self.A[i_env, i, i] += self.armature[i] + h * kd + h * h * kp
-                cholesky_factor(self.A, i_env, D)
-                self.factor_explicit[i_env] = explicit
-                self.factorisations[i_env] += 1
-            cholesky_solve(self.A, i_env, self.rhs, self.qdd, D)
+                self.applied[i_env, i] = pd
+                tau += pd
+            else:
+                lim = self.effort[i]
+                tau = ti.min(ti.max(self.tau_ff[i_env, i], -lim), lim) - self.damping[i] * self.qd[i_env, i]
+                self.applied[i_env, i] = tau
+                explicit |= 1 << i
+            self.rhs[i_env, i] = tau - self.bias[i_env, i]
+        if reuse == 0 or explicit != self.factor_explicit[i_env]:
             for i in range(D):
-                v = self.qd[i_env, i] + h * self.qdd[i_env, i]
-                if enforce_limits == 1:  # the joint velocity limits, as the robots' controllers enforce them
-                    if ti.abs(v) > self.vel_limit[i]:
-                        self.velocity_clamped[i_env] += 1
-                    v = ti.min(ti.max(v, -self.vel_limit[i]), self.vel_limit[i])
-                q = self.q[i_env, i] + h * v
-                if enforce_limits == 1:
-                    if q < self.lower[i]:
-                        q = self.lower[i]
-                        v = ti.max(v, 0.0)
-                    elif q > self.upper[i]:
-                        q = self.upper[i]
-                        v = ti.min(v, 0.0)
-                self.qd[i_env, i] = v
-                self.q[i_env, i] = q
+                for j in range(D):
+                    self.A[i_env, i, j] = self.M[i_env, i, j]
+                kd = ti.cast(0.0, ti.f64)  # implicit damping and stiffness of the drive (drive mode)
+                kp = ti.cast(0.0, ti.f64)
+                if drive == 1:
+                    kd = self.damping[i]
+                    if (explicit >> i) & 1 == 0:
+                        kd += self.kd[i]
+                        kp = self.kp[i]
+                self.A[i_env, i, i] += self.armature[i] + h * kd + h * h * kp
+            cholesky_factor(self.A, i_env, D)
+            self.factor_explicit[i_env] = explicit
+            self.factorisations[i_env] += 1
+        cholesky_solve(self.A, i_env, self.rhs, self.qdd, D)
+        for i in range(D):
+            v = self.qd[i_env, i] + h * self.qdd[i_env, i]
+            if enforce_limits == 1:  # the joint velocity limits, as the robots' controllers enforce them
+                if ti.abs(v) > self.vel_limit[i]:
+                    self.velocity_clamped[i_env] += 1
+                v = ti.min(ti.max(v, -self.vel_limit[i]), self.vel_limit[i])
+            q = self.q[i_env, i] + h * v
+            if enforce_limits == 1:
+                if q < self.lower[i]:
+                    q = self.lower[i]
+                    v = ti.max(v, 0.0)
+                elif q > self.upper[i]:
+                    q = self.upper[i]
+                    v = ti.min(v, 0.0)
+            self.qd[i_env, i] = v
+            self.q[i_env, i] = q
 
     # ------------------------------------------------------------------ python API
     def set_state(self, q: np.ndarray, qd: np.ndarray | None = None, *, check_limits: bool = True) -> None:
