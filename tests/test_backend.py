@@ -46,6 +46,8 @@ def test_a_loop_over_a_few_hundred_envs_runs_on_more_than_one_thread():
     import taichi as ti
     from taichi.lang import impl
 
+    if impl.current_cfg().arch != ti.cpu:
+        return  # (a CPU pass: a GPU runs each iteration on its own thread)
     assert impl.current_cfg().make_cpu_multithreading_loop is False
     if os.cpu_count() < 2:
         return
