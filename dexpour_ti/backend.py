@@ -62,7 +62,7 @@ def cpu_loop_options(cpu: bool) -> dict:
     Taichi's CPU backend by default cuts each parallel range-for into one block per thread of at least
     512 iterations (its `make_cpu_multithreading_loop` pass), so every loop over <= 512 envs (the
     kinematics, the dynamics, the mug's pass, ...) runs on one core. Without the pass the thread pool
-    hands out blocks of 32 iterations to whichever thread is free (`bench/thread_pool.py --loop env`).
+    hands out blocks of 32 iterations to whichever thread is free (`bench/thread_pool.py`, its `envs` loop).
     Taichi's offline-cache key does not include the option, so these kernels get a cache of their own:
     a kernel cached with the pass on would otherwise be loaded as it is. TI_OFFLINE_CACHE_FILE_PATH, if
     set, is used as given."""

@@ -129,8 +129,7 @@ class RobotInWorld:
                 self.dyn.qd[i_env, i] += (q_new - q) / h
                 self.dyn.q[i_env, i] = q_new
             self.kin.forward_env(i_env)
-            for i_s in range(self.num_spheres):
-                self.contacts.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
+            self._func_sphere_positions_env(i_env)
 
     @ti.func
     def _func_jacobian_column(self, i_env, j, p):
@@ -204,12 +203,13 @@ class RobotInWorld:
 
     @ti.kernel
     def _kernel_sphere_positions(self):
-        self._func_sphere_positions()
+        for i_env in range(self.num_envs):
+            self._func_sphere_positions_env(i_env)
 
     @ti.func
-    def _func_sphere_positions(self):
-        """The spheres' centres for the solve, from the current kinematics."""
-        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
+    def _func_sphere_positions_env(self, i_env):
+        """Env i_env's sphere centres for the solve, from the current kinematics."""
+        for i_s in range(self.num_spheres):
             self.contacts.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
 
     @ti.kernel
@@ -399,8 +399,7 @@ class RobotInWorld:
         for i_env in range(self.num_envs):
             self.dyn.func_step_env(i_env, h, drive, enforce_limits, reuse)
             self.kin.forward_env(i_env)
-            for i_s in range(self.num_spheres):
-                self.contacts.rs_pos[i_env, i_s] = ti.cast(self.kin.sphere_pos[i_env, i_s], ti.f32)
+            self._func_sphere_positions_env(i_env)
 
     def snapshot(self) -> dict[str, dict]:
         """The whole scene's state (world, contacts, articulation, coupler), copied out."""
