@@ -9,7 +9,7 @@ Keys: backend, threads, taichi_default_loops, rows: loop, work, ms_per_launch, c
 CPU seconds per wall second over the launches). With --taichi-default-loops Taichi's own CPU loop pass
 stays on (`make_cpu_multithreading_loop`: each loop cut into one block per thread of at least 512
 iterations), and the `envs` loop runs on one core whatever its length; the project turns the pass off
-(`dexpour_ti.backend.cpu_loop_options`).
+(`dexpour_ti.backend.cpu_options`).
 """
 
 import os

@@ -48,7 +48,7 @@ def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet:
 
         arch = ti.cpu if name == "taichi-cpu" else ti.cuda
         ti.init(arch=arch, debug=debug, random_seed=random_seed, log_level=ti.WARN if quiet else ti.INFO,
-                kernel_profiler=kernel_profiler, **cpu_loop_options(arch == ti.cpu))
+                kernel_profiler=kernel_profiler, **cpu_options(arch == ti.cpu))
         actual = ti.lang.impl.current_cfg().arch
     if actual != arch:
         raise RuntimeError(f"backend {name!r} requested but Taichi started on {actual}; is a CUDA GPU available?")
@@ -56,8 +56,9 @@ def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet:
     return name
 
 
-def cpu_loop_options(cpu: bool) -> dict:
-    """ti.init options that let a loop over a few hundred envs use every core.
+def cpu_options(cpu: bool) -> dict:
+    """ti.init options for the CPU: a loop over a few hundred envs uses every core, a stage's numbers
+    do not depend on its loops' layout, and a large kernel compiles in seconds.
 
     Taichi's CPU backend by default cuts each parallel range-for into one block per thread of at least
     512 iterations (its `make_cpu_multithreading_loop` pass), so every loop over <= 512 envs (the
@@ -65,12 +66,20 @@ def cpu_loop_options(cpu: bool) -> dict:
     hands out blocks of 32 iterations to whichever thread is free (`bench/thread_pool.py`, its `envs` loop).
     Taichi's offline-cache key does not include the option, so these kernels get a cache of their own:
     a kernel cached with the pass on would otherwise be loaded as it is. TI_OFFLINE_CACHE_FILE_PATH, if
-    set, is used as given."""
+    set, is used as given.
+
+    Without fast math (LLVM's reassociation and contraction), a stage's numbers do not depend on how
+    its loops are laid out or fused: the per-env and per-stage layouts (CouplerConfig.loops) agree
+    bitwise. It costs no measurable speed (`bench/physics.py --scene robot`).
+
+    Taichi's control-flow-graph optimisation (store forwarding and dead-store elimination over a whole
+    offloaded task) grows faster than linearly with a task's size: the per-env substep, one task,
+    compiled in about 120 s with it and 36 s without, at the same speed."""
     if not cpu:
         return {}
     import taichi as ti
 
-    opts: dict = {"make_cpu_multithreading_loop": False}
+    opts: dict = {"make_cpu_multithreading_loop": False, "fast_math": False, "cfg_optimization": False}
     if not os.environ.get("TI_OFFLINE_CACHE_FILE_PATH"):
         default = ti.lang.impl.default_cfg().offline_cache_file_path
         opts["offline_cache_file_path"] = os.path.join(default, "dexpour_ti-dynamic-loops")

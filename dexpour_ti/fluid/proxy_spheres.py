@@ -45,26 +45,33 @@ class ProxySphereSolver:
                        grid: ti.template(), apply: ti.template()):
         """One Jacobi iteration of sphere-sphere contact and friction (positions x, in place; with
         apply=False the correction is left in `dx` for the caller to add)."""
-        d0 = 2.0 * self.radius
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < num_active[i_env]:
-                acc = ti.Vector.zero(float, 3)
-                count = 0
-                xi = x[i_env, i_p]
-                for k in range(grid.num_neighbours[i_env, i_p]):
-                    j = grid.neighbours[i_env, i_p, k]
-                    rij = xi - x[i_env, j]
-                    r = rij.norm()
-                    if 1e-9 < r < d0:
-                        n = rij / r
-                        dlam = 0.5 * (d0 - r)  # equal masses: each sphere takes half
-                        dp = (xi - x_prev[i_env, i_p]) - (x[i_env, j] - x_prev[i_env, j])
-                        acc += dlam * n + 0.5 * positional_friction(dp, n, 2.0 * dlam, self.mu_s, self.mu_k)
-                        count += 1
-                if count > 0:
-                    acc *= ti.min(1.0, self.omega / count)
-                self.dx[i_env, i_p] = acc
+            self.func_contacts_particle(x, x_prev, num_active, grid, i_env, i_p)
         if ti.static(apply):
             for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
                 if i_p < num_active[i_env]:
                     x[i_env, i_p] += self.dx[i_env, i_p]
+
+    @ti.func
+    def func_contacts_particle(self, x: ti.template(), x_prev: ti.template(), num_active: ti.template(),
+                               grid: ti.template(), i_env, i_p):
+        """Particle i_p's correction of one Jacobi iteration, into dx (`solve_contacts`' body; the
+        per-env layout calls it for each particle of an env in turn)."""
+        d0 = 2.0 * self.radius
+        if i_p < num_active[i_env]:
+            acc = ti.Vector.zero(float, 3)
+            count = 0
+            xi = x[i_env, i_p]
+            for k in range(grid.num_neighbours[i_env, i_p]):
+                j = grid.neighbours[i_env, i_p, k]
+                rij = xi - x[i_env, j]
+                r = rij.norm()
+                if 1e-9 < r < d0:
+                    n = rij / r
+                    dlam = 0.5 * (d0 - r)  # equal masses: each sphere takes half
+                    dp = (xi - x_prev[i_env, i_p]) - (x[i_env, j] - x_prev[i_env, j])
+                    acc += dlam * n + 0.5 * positional_friction(dp, n, 2.0 * dlam, self.mu_s, self.mu_k)
+                    count += 1
+            if count > 0:
+                acc *= ti.min(1.0, self.omega / count)
+            self.dx[i_env, i_p] = acc

@@ -212,6 +212,20 @@ class WorldConfig:
         return self.particle_radius / self.dt
 
 
+LOOPS = ("auto", "envs", "stages")
+"""CouplerConfig.loops' values."""
+
+
+def per_env_loops(loops: str) -> bool:
+    """Whether a `loops` setting ("auto", "envs", "stages") runs the stages env by env on the running
+    Taichi backend ("auto": on the CPU)."""
+    if loops == "auto":
+        import taichi as ti
+
+        return ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+    return loops == "envs"
+
+
 @dataclass(frozen=True)
 class CouplerConfig:
     """Contacts of the driven collision spheres (the robot's) with the mug and the particles."""
@@ -231,7 +245,15 @@ class CouplerConfig:
     systems (16: once per control step); in between, an env is factored again only where a drive's
     effort limit or a stop's lock starts or stops binding. 1: every substep."""
 
+    loops: str = "auto"
+    """How the contact iterations' stages loop: "envs", one parallel loop over the envs with each env's
+    stages in turn (one thread-pool task per iteration: a CPU's round trip through its pool, tens of
+    microseconds, costs more than most stages' work); "stages", each stage a parallel loop over envs x
+    items (a GPU's layout: thousands of threads); "auto", envs on the CPU. Both give the same numbers."""
+
     def __post_init__(self) -> None:
+        if self.loops not in LOOPS:
+            raise ValueError(f"loops must be one of {', '.join(LOOPS)}, got {self.loops!r}")
         if self.max_depenetration_speed <= 0 or self.friction_anchor_margin < 0:
             raise ValueError("need max_depenetration_speed > 0 and friction_anchor_margin >= 0")
         if self.mass_matrix_substeps < 1:

@@ -87,18 +87,29 @@ class NeighbourGrid:
     @ti.kernel
     def _kernel_build_all_pairs(self, x: ti.template(), num_active: ti.template()):
         """Every pair closer than the cell size, in particle order (small capacities)."""
-        r2 = self.cell_size * self.cell_size
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p == 0:
                 self.overflow[i_env] = 0
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < num_active[i_env]:
-                found = 0
-                xi = x[i_env, i_p]
-                for j in range(num_active[i_env]):
-                    if j != i_p and (x[i_env, j] - xi).norm_sqr() < r2:
-                        found = self._func_add(i_env, i_p, j, found)
-                self._func_close(i_env, i_p, found)
+            self._func_all_pairs_particle(x, num_active, i_env, i_p)
+
+    @ti.func
+    def func_build_all_pairs_env(self, x: ti.template(), num_active: ti.template(), i_env):
+        """`_kernel_build_all_pairs` for env i_env alone (the per-env layout)."""
+        self.overflow[i_env] = 0
+        for i_p in range(self.capacity):
+            self._func_all_pairs_particle(x, num_active, i_env, i_p)
+
+    @ti.func
+    def _func_all_pairs_particle(self, x: ti.template(), num_active: ti.template(), i_env, i_p):
+        r2 = self.cell_size * self.cell_size
+        if i_p < num_active[i_env]:
+            found = 0
+            xi = x[i_env, i_p]
+            for j in range(num_active[i_env]):
+                if j != i_p and (x[i_env, j] - xi).norm_sqr() < r2:
+                    found = self._func_add(i_env, i_p, j, found)
+            self._func_close(i_env, i_p, found)
 
     @ti.func
     def _func_add(self, i_env, i_p, j, found):

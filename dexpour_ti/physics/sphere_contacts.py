@@ -17,7 +17,7 @@ import numpy as np
 import taichi as ti
 
 from dexpour_ti.physics import sdf
-from dexpour_ti.physics.config import CouplerConfig
+from dexpour_ti.physics.config import CouplerConfig, per_env_loops
 from dexpour_ti.physics.world import World
 
 
@@ -36,6 +36,7 @@ class SphereContacts:
             raise ValueError(f"sphere contacts need at least one sphere, got {num_spheres}")
         self.world = world
         self.cfg = CouplerConfig() if cfg is None else cfg
+        self.per_env = per_env_loops(self.cfg.loops)  # the iteration's layout (CouplerConfig.loops)
         B, N = world.num_envs, world.capacity
         S = self.num_spheres = num_spheres
         self.num_envs = B
@@ -117,9 +118,26 @@ class SphereContacts:
         self._func_static_contacts()
         self._func_mug_pass()
 
+    @ti.func
+    def func_iterate_env(self, i_env, dx: ti.template()):
+        """`func_iterate`'s stages for env i_env alone, in the same order (each stage reads and writes
+        only its env's state): the per-env layout's body, one task per block of envs."""
+        for i_p in range(self.world.capacity):
+            self._func_particle(i_env, i_p, dx)
+        if ti.static(self.world.has_mug):
+            for k in range(self.rs_mug_near_count[i_env]):
+                self._func_mug_contact(i_env, self.rs_mug_near[i_env, k])
+        for k in range(self.rs_static_near_count[i_env]):
+            self._func_static_contact(i_env, self.rs_static_near[i_env, k])
+        self._func_mug_pass_env(i_env)
+
     @ti.kernel
     def _kernel_iterate(self, dx: ti.template()):
-        self.func_iterate(dx)
+        if ti.static(self.per_env):
+            for i_env in range(self.num_envs):
+                self.func_iterate_env(i_env, dx)
+        else:
+            self.func_iterate(dx)
 
     @ti.kernel
     def _kernel_begin_step(self):
@@ -154,60 +172,83 @@ class SphereContacts:
         """After the body has read last substep's impulses and placed its spheres: clear the substep's
         records and list, per env, the spheres that can reach the particles' bounding box or the mug's
         bounding sphere within this substep (the iterations test only those)."""
+        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
+            self._func_clear_substep(i_env, i_s)
+        for i_env in range(self.num_envs):
+            self._func_lists(i_env)
+
+    @ti.func
+    def func_broad_phase_env(self, i_env):
+        """`broad_phase` for env i_env alone (the per-env layout, CouplerConfig.loops)."""
+        for i_s in range(self.num_spheres):
+            self._func_clear_substep(i_env, i_s)
+        self._func_lists(i_env)
+
+    @ti.func
+    def _func_clear_substep(self, i_env, i_s):
+        self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)
+        self.rs_normal_sub[i_env, i_s] = 0.0
+        self.rs_tang_sub[i_env, i_s] = ti.Vector.zero(float, 3)
+        self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
+        self.rs_give_pred[i_env, i_s] = 0.0
+        self.rs_mug_lin[i_env, i_s] = ti.Vector.zero(float, 3)
+        self.rs_mug_ang[i_env, i_s] = ti.Vector.zero(float, 3)
+        self.rs_static_share[i_env, i_s] = ti.Vector.zero(float, 3)
+
+    @ti.func
+    def _func_lists(self, i_env):
+        """Env i_env's spheres within reach of its particles' bounding box, its mug, its statics."""
         world = self.world
         r = world.radius
         margin = world.broad_margin
-        for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
-            self.rs_imp_sub[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_normal_sub[i_env, i_s] = 0.0
-            self.rs_tang_sub[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_pending[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_give_pred[i_env, i_s] = 0.0
-            self.rs_mug_lin[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_mug_ang[i_env, i_s] = ti.Vector.zero(float, 3)
-            self.rs_static_share[i_env, i_s] = ti.Vector.zero(float, 3)
-        for i_env in range(self.num_envs):
-            lo = ti.Vector([1e9, 1e9, 1e9])
-            hi = ti.Vector([-1e9, -1e9, -1e9])
-            for i_p in range(world.num_active[i_env]):
-                lo = ti.min(lo, world.x[i_env, i_p])
-                hi = ti.max(hi, world.x[i_env, i_p])
-            lo -= r + margin
-            hi += r + margin
-            n = 0
-            n_mug = 0
-            n_static = 0
-            n_any = 0
-            for i_s in range(self.num_spheres):
-                rs = self.rs_radius[i_env, i_s]
-                p = self.rs_pos[i_env, i_s]
-                listed = False
-                if rs > 0 and self._func_static_distance(i_env, p) < rs + margin:
-                    self.rs_static_near[i_env, n_static] = i_s
-                    n_static += 1
+        lo = ti.Vector([1e9, 1e9, 1e9])
+        hi = ti.Vector([-1e9, -1e9, -1e9])
+        for i_p in range(world.num_active[i_env]):
+            lo = ti.min(lo, world.x[i_env, i_p])
+            hi = ti.max(hi, world.x[i_env, i_p])
+        lo -= r + margin
+        hi += r + margin
+        n = 0
+        n_mug = 0
+        n_static = 0
+        n_any = 0
+        for i_s in range(self.num_spheres):
+            rs = self.rs_radius[i_env, i_s]
+            p = self.rs_pos[i_env, i_s]
+            listed = False
+            if rs > 0 and self._func_static_distance(i_env, p) < rs + margin:
+                self.rs_static_near[i_env, n_static] = i_s
+                n_static += 1
+                listed = True
+            if rs > 0 and (p > lo - rs).all() and (p < hi + rs).all():
+                self.rs_near[i_env, n] = i_s
+                n += 1
+                listed = True
+            if ti.static(world.has_mug):
+                if rs > 0 and (p - world.mug_com[i_env]).norm() < world.mug_bound + rs + margin:
+                    self.rs_mug_near[i_env, n_mug] = i_s
+                    n_mug += 1
                     listed = True
-                if rs > 0 and (p > lo - rs).all() and (p < hi + rs).all():
-                    self.rs_near[i_env, n] = i_s
-                    n += 1
-                    listed = True
-                if ti.static(world.has_mug):
-                    if rs > 0 and (p - world.mug_com[i_env]).norm() < world.mug_bound + rs + margin:
-                        self.rs_mug_near[i_env, n_mug] = i_s
-                        n_mug += 1
-                        listed = True
-                    else:
-                        self.rs_anchored[i_env, i_s] = 0  # out of reach: no contact persists
-                if listed:
-                    self.rs_listed[i_env, n_any] = i_s
-                    n_any += 1
-            self.rs_near_count[i_env] = n
-            self.rs_mug_near_count[i_env] = n_mug
-            self.rs_static_near_count[i_env] = n_static
-            self.rs_listed_count[i_env] = n_any
+                else:
+                    self.rs_anchored[i_env, i_s] = 0  # out of reach: no contact persists
+            if listed:
+                self.rs_listed[i_env, n_any] = i_s
+                n_any += 1
+        self.rs_near_count[i_env] = n
+        self.rs_mug_near_count[i_env] = n_mug
+        self.rs_static_near_count[i_env] = n_static
+        self.rs_listed_count[i_env] = n_any
 
     @ti.func
     def _func_mug_contacts(self):
-        """Spheres vs the mug (two-way through the spheres' effective inverse mass).
+        """Spheres vs the mug, every env's listed spheres in parallel (`_func_mug_contact`)."""
+        for i_env, k_near in ti.ndrange(self.num_envs, self.num_spheres):
+            if k_near < self.rs_mug_near_count[i_env]:
+                self._func_mug_contact(i_env, self.rs_mug_near[i_env, k_near])
+
+    @ti.func
+    def _func_mug_contact(self, i_env, i_s):
+        """Sphere i_s vs the mug (two-way through the spheres' effective inverse mass).
 
         Friction is anchored: while a contact sticks, the tangential displacement is measured from the
         mug material point the sphere first touched, not only over this substep, so a residual slip the
@@ -218,121 +259,117 @@ class SphereContacts:
         moves with the slider. Each clamp is counted in `friction_capped[env]`.
         """
         r_in, r_out, height, bottom = self.world.mug_dims
-        for i_env, k_near in ti.ndrange(self.num_envs, self.num_spheres):
-            if k_near >= self.rs_mug_near_count[i_env]:
-                continue
-            i_s = self.rs_mug_near[i_env, k_near]
-            mu_s, mu_k = self.rs_mu[i_env][0], self.rs_mu[i_env][1]
-            share = ti.Vector.zero(float, 3)
-            lin = ti.Vector.zero(float, 3)
-            ang = ti.Vector.zero(float, 3)
-            rs = self.rs_radius[i_env, i_s]
-            touching = False
-            if ti.static(self.world.has_mug) and rs > 0:
-                rot = self.world.mug_rot(i_env)
-                ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
-                d, n = sdf.cup_sdf(self.world.to_mug(i_env, ps, rot), r_in, r_out, height, bottom)
-                # an anchor outlives a contact the last correction just resolved (d a hair above rs)
-                touching = d < rs + self.cfg.friction_anchor_margin
-                if d < rs:
-                    nw = rot @ n
-                    pc = ps - d * nw
-                    arm = pc - self.world.mug_com[i_env]
-                    inv_i = self.world.mug_inv_inertia_world(rot)
-                    w_m = self.world.mug_w(i_env, arm, nw, inv_i)
-                    # shock propagation: a mug held by the floor (or the stand, the bowl) cannot give way
-                    # into it. Pushed along -n against a support of normal n_f, within the support's
-                    # friction cone (tan < mu) it is pinned (w = 0); beyond, it slides as a body on a
-                    # plane, w (1 - (n . n_f)^2). The sphere takes what the mug cannot
-                    c_f = nw.dot(self.world.mug_support[i_env])
+        mu_s, mu_k = self.rs_mu[i_env][0], self.rs_mu[i_env][1]
+        share = ti.Vector.zero(float, 3)
+        lin = ti.Vector.zero(float, 3)
+        ang = ti.Vector.zero(float, 3)
+        rs = self.rs_radius[i_env, i_s]
+        touching = False
+        if ti.static(self.world.has_mug) and rs > 0:
+            rot = self.world.mug_rot(i_env)
+            ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
+            d, n = sdf.cup_sdf(self.world.to_mug(i_env, ps, rot), r_in, r_out, height, bottom)
+            # an anchor outlives a contact the last correction just resolved (d a hair above rs)
+            touching = d < rs + self.cfg.friction_anchor_margin
+            if d < rs:
+                nw = rot @ n
+                pc = ps - d * nw
+                arm = pc - self.world.mug_com[i_env]
+                inv_i = self.world.mug_inv_inertia_world(rot)
+                w_m = self.world.mug_w(i_env, arm, nw, inv_i)
+                # shock propagation: a mug held by the floor (or the stand, the bowl) cannot give way
+                # into it. Pushed along -n against a support of normal n_f, within the support's
+                # friction cone (tan < mu) it is pinned (w = 0); beyond, it slides as a body on a
+                # plane, w (1 - (n . n_f)^2). The sphere takes what the mug cannot
+                c_f = nw.dot(self.world.mug_support[i_env])
+                if ti.static(self.cfg.shock_propagation) and c_f > 0:
+                    s_f = ti.sqrt(ti.max(1.0 - c_f * c_f, 0.0))
+                    if s_f <= self.world.cfg.static_friction * c_f:
+                        w_m = 0.0
+                    else:
+                        w_m *= s_f * s_f
+                # the give measured since the last iteration (see rs_give)
+                if self.rs_give_pred[i_env, i_s] > 0:
+                    now = self.world.mug_com[i_env] + rot @ self.rs_give_local[i_env, i_s]
+                    moved = -(now - self.rs_give_world[i_env, i_s]).dot(nw)
+                    self.rs_give[i_env, i_s] = ti.min(ti.max(moved / self.rs_give_pred[i_env, i_s], 0.0), 1.0)
+                w_model = w_m
+                w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
+                # only for a push into the mug's support: elsewhere (a squeeze by the hand) the mug
+                # is balanced by other spheres, not held, and must keep its own mobility; and not
+                # for a sphere that cannot move (the robot's base), which leaves it all to the mug
+                if w_s > 0 and c_f > 0:
+                    w_m *= self.rs_give[i_env, i_s]
+                if w_m + w_s > 0:
+                    dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self.world.mug_point_prev(i_env, pc, rot))
+                    # the overlap the approach made this substep, and at most max_depenetration_speed
+                    # * h more per iteration: a deep overlap (a finger at its stop) resolves over
+                    # substeps without launching the mug, a fast link pushes the mug, never through it
+                    allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(nw), 0.0)
+                    dlam = self._func_capped_depth(i_env, rs - d, allowed) / (w_m + w_s)
+                    self.rs_give_pred[i_env, i_s] = w_model * dlam
+                    self.rs_give_local[i_env, i_s] = rot.transpose() @ (pc - self.world.mug_com[i_env])
+                    self.rs_give_world[i_env, i_s] = pc
+                    # where the sphere stuck on the mug: the anchor, or (a new contact) where the
+                    # contact point was on the mug at the start of this substep
+                    pa = pc - (dp - dp.dot(nw) * nw)
+                    if self.rs_anchored[i_env, i_s] == 1:
+                        pa = self.world.mug_com[i_env] + rot @ self.rs_anchor[i_env, i_s]
+                    dpt = (pc - pa) - (pc - pa).dot(nw) * nw
+                    t = dpt.norm()
+                    self.rs_normal_sub[i_env, i_s] += dlam
+                    acc_n = self.rs_normal_sub[i_env, i_s]
+                    imp_t = ti.Vector.zero(float, 3)  # tangential impulse on the sphere, this iteration
+                    rest = ti.Vector.zero(float, 3)  # the slip the contact keeps (sliding)
+                    tdir = dpt / ti.max(t, 1e-12)
+                    w_t = self.world.mug_w(i_env, arm, tdir, inv_i) + tdir.dot(self.rs_w[i_env, i_s] @ tdir)
+                    if t > 1e-12 and w_t > 0:
+                        # the substep's tangential impulse if this iteration cancelled the slip
+                        # (through the tangential effective mass), clamped to the Coulomb cone of the
+                        # substep's accumulated normal impulse
+                        acc_t = self.rs_tang_sub[i_env, i_s]
+                        acc_t -= acc_t.dot(nw) * nw
+                        total = acc_t - dpt / w_t
+                        c = total.norm()
+                        if c > mu_s * acc_n:
+                            total *= mu_k * acc_n / c
+                            self.friction_capped[i_env] += 1
+                        imp_t = total - acc_t
+                        self.rs_tang_sub[i_env, i_s] = total
+                        rest = dpt + w_t * imp_t
+                        rest -= rest.dot(nw) * nw
+                    # the anchor holds through the substep's iterations (each adds to the substep's
+                    # friction as its normal impulse grows); a sliding contact's anchor then moves
+                    # with the slider, at the end of the substep
+                    if self.rs_anchored[i_env, i_s] == 0:
+                        self.rs_anchor[i_env, i_s] = rot.transpose() @ (pa - self.world.mug_com[i_env])
+                        self.rs_anchored[i_env, i_s] = 1
+                    self.rs_anchor_next[i_env, i_s] = rot.transpose() @ (pa + rest - self.world.mug_com[i_env])
+                    imp = dlam * nw + imp_t  # on the sphere
+                    lin = -imp
                     if ti.static(self.cfg.shock_propagation) and c_f > 0:
-                        s_f = ti.sqrt(ti.max(1.0 - c_f * c_f, 0.0))
-                        if s_f <= self.world.cfg.static_friction * c_f:
-                            w_m = 0.0
-                        else:
-                            w_m *= s_f * s_f
-                    # the give measured since the last iteration (see rs_give)
-                    if self.rs_give_pred[i_env, i_s] > 0:
-                        now = self.world.mug_com[i_env] + rot @ self.rs_give_local[i_env, i_s]
-                        moved = -(now - self.rs_give_world[i_env, i_s]).dot(nw)
-                        self.rs_give[i_env, i_s] = ti.min(ti.max(moved / self.rs_give_pred[i_env, i_s], 0.0), 1.0)
-                    w_model = w_m
-                    w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
-                    # only for a push into the mug's support: elsewhere (a squeeze by the hand) the mug
-                    # is balanced by other spheres, not held, and must keep its own mobility; and not
-                    # for a sphere that cannot move (the robot's base), which leaves it all to the mug
-                    if w_s > 0 and c_f > 0:
-                        w_m *= self.rs_give[i_env, i_s]
-                    if w_m + w_s > 0:
-                        dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self.world.mug_point_prev(i_env, pc, rot))
-                        # the overlap the approach made this substep, and at most max_depenetration_speed
-                        # * h more per iteration: a deep overlap (a finger at its stop) resolves over
-                        # substeps without launching the mug, a fast link pushes the mug, never through it
-                        allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(nw), 0.0)
-                        dlam = self._func_capped_depth(i_env, rs - d, allowed) / (w_m + w_s)
-                        self.rs_give_pred[i_env, i_s] = w_model * dlam
-                        self.rs_give_local[i_env, i_s] = rot.transpose() @ (pc - self.world.mug_com[i_env])
-                        self.rs_give_world[i_env, i_s] = pc
-                        # where the sphere stuck on the mug: the anchor, or (a new contact) where the
-                        # contact point was on the mug at the start of this substep
-                        pa = pc - (dp - dp.dot(nw) * nw)
-                        if self.rs_anchored[i_env, i_s] == 1:
-                            pa = self.world.mug_com[i_env] + rot @ self.rs_anchor[i_env, i_s]
-                        dpt = (pc - pa) - (pc - pa).dot(nw) * nw
-                        t = dpt.norm()
-                        self.rs_normal_sub[i_env, i_s] += dlam
-                        acc_n = self.rs_normal_sub[i_env, i_s]
-                        imp_t = ti.Vector.zero(float, 3)  # tangential impulse on the sphere, this iteration
-                        rest = ti.Vector.zero(float, 3)  # the slip the contact keeps (sliding)
-                        tdir = dpt / ti.max(t, 1e-12)
-                        w_t = self.world.mug_w(i_env, arm, tdir, inv_i) + tdir.dot(self.rs_w[i_env, i_s] @ tdir)
-                        if t > 1e-12 and w_t > 0:
-                            # the substep's tangential impulse if this iteration cancelled the slip
-                            # (through the tangential effective mass), clamped to the Coulomb cone of the
-                            # substep's accumulated normal impulse
-                            acc_t = self.rs_tang_sub[i_env, i_s]
-                            acc_t -= acc_t.dot(nw) * nw
-                            total = acc_t - dpt / w_t
-                            c = total.norm()
-                            if c > mu_s * acc_n:
-                                total *= mu_k * acc_n / c
-                                self.friction_capped[i_env] += 1
-                            imp_t = total - acc_t
-                            self.rs_tang_sub[i_env, i_s] = total
-                            rest = dpt + w_t * imp_t
-                            rest -= rest.dot(nw) * nw
-                        # the anchor holds through the substep's iterations (each adds to the substep's
-                        # friction as its normal impulse grows); a sliding contact's anchor then moves
-                        # with the slider, at the end of the substep
-                        if self.rs_anchored[i_env, i_s] == 0:
-                            self.rs_anchor[i_env, i_s] = rot.transpose() @ (pa - self.world.mug_com[i_env])
-                            self.rs_anchored[i_env, i_s] = 1
-                        self.rs_anchor_next[i_env, i_s] = rot.transpose() @ (pa + rest - self.world.mug_com[i_env])
-                        imp = dlam * nw + imp_t  # on the sphere
-                        lin = -imp
-                        if ti.static(self.cfg.shock_propagation) and c_f > 0:
-                            # the supports take the part of the reaction that pushes the mug into them
-                            # and, up to mu_s times that, its part along them (their friction): the
-                            # mobility above passed it through the mug; booked as the supports' impulse
-                            n_f = self.world.mug_support[i_env]
-                            into = ti.max(-lin.dot(n_f), 0.0)
-                            along = lin - lin.dot(n_f) * n_f
-                            a = along.norm()
-                            held = ti.min(a, self.world.cfg.static_friction * into)
-                            share = into * n_f - along * (held / ti.max(a, 1e-12))
-                            lin += share
-                        ang = arm.cross(lin)
-                        self.rs_imp[i_env, i_s] += imp
-                        self.rs_imp_sub[i_env, i_s] += imp
-                        self.rs_mug_normal_imp[i_env, i_s] += dlam
-                        self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp
-            if not touching:
-                self.rs_anchored[i_env, i_s] = 0
-                self.rs_give[i_env, i_s] = 1.0
-                self.rs_give_pred[i_env, i_s] = 0.0
-            self.rs_mug_lin[i_env, i_s] = lin
-            self.rs_mug_ang[i_env, i_s] = ang
-            self.rs_static_share[i_env, i_s] = share
+                        # the supports take the part of the reaction that pushes the mug into them
+                        # and, up to mu_s times that, its part along them (their friction): the
+                        # mobility above passed it through the mug; booked as the supports' impulse
+                        n_f = self.world.mug_support[i_env]
+                        into = ti.max(-lin.dot(n_f), 0.0)
+                        along = lin - lin.dot(n_f) * n_f
+                        a = along.norm()
+                        held = ti.min(a, self.world.cfg.static_friction * into)
+                        share = into * n_f - along * (held / ti.max(a, 1e-12))
+                        lin += share
+                    ang = arm.cross(lin)
+                    self.rs_imp[i_env, i_s] += imp
+                    self.rs_imp_sub[i_env, i_s] += imp
+                    self.rs_mug_normal_imp[i_env, i_s] += dlam
+                    self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp
+        if not touching:
+            self.rs_anchored[i_env, i_s] = 0
+            self.rs_give[i_env, i_s] = 1.0
+            self.rs_give_pred[i_env, i_s] = 0.0
+        self.rs_mug_lin[i_env, i_s] = lin
+        self.rs_mug_ang[i_env, i_s] = ang
+        self.rs_static_share[i_env, i_s] = share
 
     @ti.func
     def _func_capped_depth(self, i_env, depth, allowed):
@@ -358,22 +395,25 @@ class SphereContacts:
         move), dlam = min(depth, allowed) / (n^T W n); the body feels it as every other contact impulse.
         Frictionless. Only the spheres the broad phase listed as within reach of a static shape."""
         for i_env, k_near in ti.ndrange(self.num_envs, self.num_spheres):
-            if k_near >= self.rs_static_near_count[i_env]:
-                continue
-            i_s = self.rs_static_near[i_env, k_near]
-            rs = self.rs_radius[i_env, i_s]
-            for which in ti.static(range(3)):
-                ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
-                d, n = self.world.static_sdf(i_env, ps, which)
-                if d < rs:
-                    w_s = n.dot(self.rs_w[i_env, i_s] @ n)
-                    if w_s > 0:
-                        dp = ps - self.rs_pos_prev[i_env, i_s]
-                        allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(n), 0.0)
-                        imp = self._func_capped_depth(i_env, rs - d, allowed) / w_s * n
-                        self.rs_imp[i_env, i_s] += imp
-                        self.rs_imp_sub[i_env, i_s] += imp
-                        self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp
+            if k_near < self.rs_static_near_count[i_env]:
+                self._func_static_contact(i_env, self.rs_static_near[i_env, k_near])
+
+    @ti.func
+    def _func_static_contact(self, i_env, i_s):
+        """Sphere i_s pushed out of the static shapes it overlaps (see `_func_static_contacts`)."""
+        rs = self.rs_radius[i_env, i_s]
+        for which in ti.static(range(3)):
+            ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
+            d, n = self.world.static_sdf(i_env, ps, which)
+            if d < rs:
+                w_s = n.dot(self.rs_w[i_env, i_s] @ n)
+                if w_s > 0:
+                    dp = ps - self.rs_pos_prev[i_env, i_s]
+                    allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(n), 0.0)
+                    imp = self._func_capped_depth(i_env, rs - d, allowed) / w_s * n
+                    self.rs_imp[i_env, i_s] += imp
+                    self.rs_imp_sub[i_env, i_s] += imp
+                    self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp
 
     @ti.func
     def _func_sphere_particle(self, i_env, i_p):
@@ -408,51 +448,71 @@ class SphereContacts:
         """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction dx, the static shapes,
         the spheres, the mug (two-way). Each stage reads only this particle and bodies that none of
         them moves, so one launch does what four did."""
+        for i_env, i_p in ti.ndrange(self.num_envs, self.world.capacity):
+            self._func_particle(i_env, i_p, dx)
+
+    @ti.func
+    def _func_particle(self, i_env, i_p, dx: ti.template()):
+        """Particle i_p's stages of the particle pass (an inactive one's records cleared)."""
         world = self.world
-        for i_env, i_p in ti.ndrange(self.num_envs, world.capacity):
-            if i_p < world.num_active[i_env]:
-                world.x[i_env, i_p] += dx[i_env, i_p]
-                world.func_particle_statics(i_env, i_p)
-                self._func_sphere_particle(i_env, i_p)
-                if ti.static(world.has_mug):
-                    world.func_particle_mug(i_env, i_p)
-            else:
-                self.p_rs_index[i_env, i_p] = -1
-                self.p_rs_imp[i_env, i_p] = ti.Vector.zero(float, 3)
-                if ti.static(world.has_mug):
-                    world.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
-                    world.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
+        if i_p < world.num_active[i_env]:
+            world.x[i_env, i_p] += dx[i_env, i_p]
+            world.func_particle_statics(i_env, i_p)
+            self._func_sphere_particle(i_env, i_p)
+            if ti.static(world.has_mug):
+                world.func_particle_mug(i_env, i_p)
+        else:
+            self.p_rs_index[i_env, i_p] = -1
+            self.p_rs_imp[i_env, i_p] = ti.Vector.zero(float, 3)
+            if ti.static(world.has_mug):
+                world.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
+                world.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
 
     @ti.func
     def _func_mug_pass(self):
-        """Serial per env, in a fixed order: the particles' impulses on the spheres summed; then (with a
-        mug) the particles' and the spheres' impulses on the mug summed and applied (the supports' share
-        booked as theirs), and the mug vs the static shapes."""
-        world = self.world
+        """The mug's pass of every env (`_func_mug_pass_env`), parallel over the envs."""
         for i_env in range(self.num_envs):
-            for i_p in range(world.num_active[i_env]):
-                i_s = self.p_rs_index[i_env, i_p]
-                if i_s >= 0:
-                    self.rs_imp[i_env, i_s] += self.p_rs_imp[i_env, i_p]
-                    self.rs_imp_sub[i_env, i_s] += self.p_rs_imp[i_env, i_p]
-            if ti.static(world.has_mug):
-                if world.mug_kinematic[i_env] == 0:
-                    lin, ang = world.func_particle_impulses_on_mug(i_env)
-                    for k in range(self.rs_mug_near_count[i_env]):
-                        i_s = self.rs_mug_near[i_env, k]
-                        lin += self.rs_mug_lin[i_env, i_s]
-                        ang += self.rs_mug_ang[i_env, i_s]
-                        world.mug_static_imp[i_env] += self.rs_static_share[i_env, i_s]
-                    world.func_apply_mug_impulse(i_env, lin, ang)
-                world.func_mug_statics(i_env)
+            self._func_mug_pass_env(i_env)
+
+    @ti.func
+    def _func_mug_pass_env(self, i_env):
+        """Serial in a fixed order: the particles' impulses on the spheres summed; then (with a mug) the
+        particles' and the spheres' impulses on the mug summed and applied (the supports' share booked
+        as theirs), and the mug vs the static shapes."""
+        world = self.world
+        for i_p in range(world.num_active[i_env]):
+            i_s = self.p_rs_index[i_env, i_p]
+            if i_s >= 0:
+                self.rs_imp[i_env, i_s] += self.p_rs_imp[i_env, i_p]
+                self.rs_imp_sub[i_env, i_s] += self.p_rs_imp[i_env, i_p]
+        if ti.static(world.has_mug):
+            if world.mug_kinematic[i_env] == 0:
+                lin, ang = world.func_particle_impulses_on_mug(i_env)
+                for k in range(self.rs_mug_near_count[i_env]):
+                    i_s = self.rs_mug_near[i_env, k]
+                    lin += self.rs_mug_lin[i_env, i_s]
+                    ang += self.rs_mug_ang[i_env, i_s]
+                    world.mug_static_imp[i_env] += self.rs_static_share[i_env, i_s]
+                world.func_apply_mug_impulse(i_env, lin, ang)
+            world.func_mug_statics(i_env)
 
     @ti.kernel
     def _kernel_end_substep(self):
         """The spheres' start of the next substep; a sliding contact's anchor moves with the slider."""
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
-            self.rs_pos_prev[i_env, i_s] = self.rs_pos[i_env, i_s]
-            if self.rs_anchored[i_env, i_s] == 1:
-                self.rs_anchor[i_env, i_s] = self.rs_anchor_next[i_env, i_s]
+            self._func_end_substep_sphere(i_env, i_s)
+
+    @ti.func
+    def func_end_substep_env(self, i_env):
+        """`end_substep` for env i_env alone (the per-env layout)."""
+        for i_s in range(self.num_spheres):
+            self._func_end_substep_sphere(i_env, i_s)
+
+    @ti.func
+    def _func_end_substep_sphere(self, i_env, i_s):
+        self.rs_pos_prev[i_env, i_s] = self.rs_pos[i_env, i_s]
+        if self.rs_anchored[i_env, i_s] == 1:
+            self.rs_anchor[i_env, i_s] = self.rs_anchor_next[i_env, i_s]
 
     # ------------------------------------------------------------------ python API
     def _ids(self, env_ids) -> np.ndarray:

@@ -214,52 +214,77 @@ class World:
 
     @ti.kernel
     def _kernel_predict(self, alpha: float):
+        for i_env in range(self.num_envs):
+            self._func_predict_begin(i_env)
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            self._func_predict_particle(i_env, i_p)
+        for i_env in range(self.num_envs):
+            self._func_predict_mug(i_env, alpha)
+
+    @ti.func
+    def func_predict_env(self, i_env, alpha):
+        """`_kernel_predict` for env i_env alone (the per-env layout, CouplerConfig.loops)."""
+        self._func_predict_begin(i_env)
+        for i_p in range(self.capacity):
+            self._func_predict_particle(i_env, i_p)
+        self._func_predict_mug(i_env, alpha)
+
+    @ti.func
+    def _func_predict_begin(self, i_env):
+        self.mug_com_prev[i_env] = self.mug_com[i_env]
+        self.mug_quat_prev[i_env] = self.mug_quat[i_env]
+        self.mug_support_acc[i_env] = ti.Vector.zero(float, 3)
+
+    @ti.func
+    def _func_predict_particle(self, i_env, i_p):
+        """Particle i_p under gravity (symplectic Euler, speed-capped and counted); which side of the
+        mug's and the bowl's walls it starts the substep on."""
         h = self.h
         g = ti.Vector(self.cfg.gravity)
         cap = self.cfg.speed_cap
         r_in, r_out, height, bottom = self.mug_dims
-        for i_env in range(self.num_envs):
-            self.mug_com_prev[i_env] = self.mug_com[i_env]
-            self.mug_quat_prev[i_env] = self.mug_quat[i_env]
-            self.mug_support_acc[i_env] = ti.Vector.zero(float, 3)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < self.num_active[i_env] and self.blown_up[i_env] == 0:
-                xi = self.x[i_env, i_p]
-                if ti.static(self.has_mug):
-                    rot = self.mug_rot(i_env)
-                    self.side_mug[i_env, i_p] = ti.cast(
-                        sdf.cup_is_inside(self.to_mug(i_env, xi, rot), r_in, r_out, height, bottom), ti.i8)
-                if ti.static(self.has_bowl):
-                    b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
-                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
-                    self.side_bowl[i_env, i_p] = ti.cast(
-                        sdf.cup_is_inside(q, b_in, b_out, b_h,
-                                          b_t), ti.i8)
-                vi = self.v[i_env, i_p] + h * g
-                s = vi.norm()
-                if s > cap:
-                    vi *= cap / s
-                    self.speed_capped[i_env] += 1
-                self.v[i_env, i_p] = vi
-                self.x_prev[i_env, i_p] = xi
-                self.x[i_env, i_p] = xi + h * vi
-        for i_env in range(self.num_envs):
+        if i_p < self.num_active[i_env] and self.blown_up[i_env] == 0:
+            xi = self.x[i_env, i_p]
             if ti.static(self.has_mug):
-                if self.blown_up[i_env] == 0:
-                    if self.mug_kinematic[i_env] == 1:
-                        c0, c1 = self.kin_com[i_env, 0], self.kin_com[i_env, 1]
-                        self.mug_com[i_env] = c0 + alpha * (c1 - c0)
-                        self.mug_quat[i_env] = math3d.quat_slerp(self.kin_quat[i_env, 0], self.kin_quat[i_env, 1], alpha)
-                    else:
-                        self.mug_vel[i_env] += h * g
-                        rot = self.mug_rot(i_env)
-                        inv_i = self.mug_inv_inertia_world(rot)
-                        inertia = inv_i.inverse()
-                        w = self.mug_omega[i_env]
-                        w += h * (inv_i @ (-w.cross(inertia @ w)))  # gyroscopic term
-                        self.mug_omega[i_env] = w
-                        self.mug_com[i_env] += h * self.mug_vel[i_env]
-                        self.mug_quat[i_env] = math3d.quat_integrate(self.mug_quat[i_env], w, h)
+                rot = self.mug_rot(i_env)
+                self.side_mug[i_env, i_p] = ti.cast(
+                    sdf.cup_is_inside(self.to_mug(i_env, xi, rot), r_in, r_out, height, bottom), ti.i8)
+            if ti.static(self.has_bowl):
+                b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
+                q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+                self.side_bowl[i_env, i_p] = ti.cast(
+                    sdf.cup_is_inside(q, b_in, b_out, b_h,
+                                      b_t), ti.i8)
+            vi = self.v[i_env, i_p] + h * g
+            s = vi.norm()
+            if s > cap:
+                vi *= cap / s
+                self.speed_capped[i_env] += 1
+            self.v[i_env, i_p] = vi
+            self.x_prev[i_env, i_p] = xi
+            self.x[i_env, i_p] = xi + h * vi
+
+    @ti.func
+    def _func_predict_mug(self, i_env, alpha):
+        """The mug under gravity with its gyroscopic term, or (kinematic) at fraction alpha of its path."""
+        h = self.h
+        g = ti.Vector(self.cfg.gravity)
+        if ti.static(self.has_mug):
+            if self.blown_up[i_env] == 0:
+                if self.mug_kinematic[i_env] == 1:
+                    c0, c1 = self.kin_com[i_env, 0], self.kin_com[i_env, 1]
+                    self.mug_com[i_env] = c0 + alpha * (c1 - c0)
+                    self.mug_quat[i_env] = math3d.quat_slerp(self.kin_quat[i_env, 0], self.kin_quat[i_env, 1], alpha)
+                else:
+                    self.mug_vel[i_env] += h * g
+                    rot = self.mug_rot(i_env)
+                    inv_i = self.mug_inv_inertia_world(rot)
+                    inertia = inv_i.inverse()
+                    w = self.mug_omega[i_env]
+                    w += h * (inv_i @ (-w.cross(inertia @ w)))  # gyroscopic term
+                    self.mug_omega[i_env] = w
+                    self.mug_com[i_env] += h * self.mug_vel[i_env]
+                    self.mug_quat[i_env] = math3d.quat_integrate(self.mug_quat[i_env], w, h)
 
     @ti.func
     def func_particle_statics(self, i_env, i_p):
@@ -435,22 +460,38 @@ class World:
 
     @ti.kernel
     def _kernel_velocities(self):
-        inv_h = 1.0 / self.h
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < self.num_active[i_env] and self.blown_up[i_env] == 0:
-                # v = (x - x_prev) / h, written as v_pred + (constraint correction) / h: the same value,
-                # but exact (no float32 cancellation) for a particle that no constraint touched
-                x_pred = self.x_prev[i_env, i_p] + self.h * self.v[i_env, i_p]
-                self.v[i_env, i_p] += (self.x[i_env, i_p] - x_pred) * inv_h
+            self._func_velocity_particle(i_env, i_p)
         for i_env in range(self.num_envs):
-            self.overflowed[i_env] += self.grid.overflow[i_env]
-            if ti.static(self.has_mug):
-                if self.mug_support_acc[i_env].norm() == 0:
-                    self.mug_support[i_env] = ti.Vector.zero(float, 3)
-                if self.blown_up[i_env] == 0:
-                    self.mug_vel[i_env] = (self.mug_com[i_env] - self.mug_com_prev[i_env]) * inv_h
-                    self.mug_omega[i_env] = math3d.quat_angular_velocity(
-                        self.mug_quat[i_env], self.mug_quat_prev[i_env], self.h)
+            self._func_velocities_mug(i_env)
+
+    @ti.func
+    def func_velocities_env(self, i_env):
+        """`_kernel_velocities` for env i_env alone (the per-env layout)."""
+        for i_p in range(self.capacity):
+            self._func_velocity_particle(i_env, i_p)
+        self._func_velocities_mug(i_env)
+
+    @ti.func
+    def _func_velocity_particle(self, i_env, i_p):
+        if i_p < self.num_active[i_env] and self.blown_up[i_env] == 0:
+            # v = (x - x_prev) / h, written as v_pred + (constraint correction) / h: the same value,
+            # but exact (no float32 cancellation) for a particle that no constraint touched
+            x_pred = self.x_prev[i_env, i_p] + self.h * self.v[i_env, i_p]
+            self.v[i_env, i_p] += (self.x[i_env, i_p] - x_pred) * (1.0 / self.h)
+
+    @ti.func
+    def _func_velocities_mug(self, i_env):
+        """The substep's neighbour overflow counted; the mug's velocities from its poses."""
+        inv_h = 1.0 / self.h
+        self.overflowed[i_env] += self.grid.overflow[i_env]
+        if ti.static(self.has_mug):
+            if self.mug_support_acc[i_env].norm() == 0:
+                self.mug_support[i_env] = ti.Vector.zero(float, 3)
+            if self.blown_up[i_env] == 0:
+                self.mug_vel[i_env] = (self.mug_com[i_env] - self.mug_com_prev[i_env]) * inv_h
+                self.mug_omega[i_env] = math3d.quat_angular_velocity(
+                    self.mug_quat[i_env], self.mug_quat_prev[i_env], self.h)
 
     @ti.kernel
     def _kernel_end_step(self, inv_force_scale: float):
@@ -498,9 +539,27 @@ class World:
         self.proxy.solve_contacts(self.x, self.x_prev, self.num_active, self.grid, apply=False)
         return self.proxy.dx
 
+    @ti.func
+    def func_neighbours_env(self, i_env):
+        """`build_neighbours` for env i_env alone (the per-env layout; proxies: the all-pairs lists)."""
+        ti.static_assert(self.grid.brute_force, "the per-env layout builds all-pairs lists only")
+        self.grid.func_build_all_pairs_env(self.x, self.num_active, i_env)
+
+    @ti.func
+    def func_liquid_env(self, i_env):
+        """`solve_liquid` for env i_env alone (the per-env layout; proxies only): the correction into
+        the proxy solver's dx."""
+        ti.static_assert(not self.fluid_mode, "the per-env layout solves the proxy contacts only")
+        for i_p in range(self.capacity):
+            self.proxy.func_contacts_particle(self.x, self.x_prev, self.num_active, self.grid, i_env, i_p)
+
     def velocities(self) -> None:
         """Stage: velocities from the substep's positions, then XSPH viscosity (fluid)."""
         self._kernel_velocities()
+        self.viscosity()
+
+    def viscosity(self) -> None:
+        """Stage: XSPH viscosity on the substep's velocities (fluid; `velocities` includes it)."""
         if self.fluid_mode and (self.cfg.fluid.xsph_c > 0 or self.cfg.fluid.wall_viscosity > 0):
             self.pbf.xsph(self.x, self.v, self.num_active, self.grid)
 

@@ -62,7 +62,7 @@ class RobotInWorld:
         self.h = world.cfg.dt
         self.gravity_compensation = gravity_compensation
         self.jac = ti.Vector.field(3, ti.f64, shape=(B, model.num_spheres, model.dof))  # d centre / d q_j, listed
-        self.pushed = ti.field(ti.i32, shape=B)  # _func_pending found impulses: jn, work hold their response
+        self.pushed = ti.field(ti.i32, shape=B)  # _func_pending_env found impulses: jn, work hold their response
         self.push_dir = ti.field(ti.i32, shape=(B, model.dof))  # sign of the last contact step dq per joint
         self.limit_clamps = ti.field(ti.i32, shape=B)  # joints a contact impulse pushed onto a stop, this step
         self.tau_contact = ti.field(ti.f64, shape=(B, model.dof))  # sums over the step's substeps [N m]:
@@ -101,17 +101,28 @@ class RobotInWorld:
         """The substep's contact impulses on the spheres move the articulation now (XPBD: the position
         change and the velocity change dq / h of one impulse): dq = A^-1 sum_s J_s^T P_s through the
         implicit system's factor (the whole chain: a finger's push moves the arm, and back), so a sphere
-        ends where the last iteration's `_func_pending` put it. A joint the step would push past its
+        ends where the last iteration's `_func_pending_env` put it. A joint the step would push past its
         stop stops there (counted: `limit_clamps`). Then the env's kinematics and sphere centres are current again.
         Serial per env."""
-        D = ti.static(self.dyn.dof)
-        for i_env, i_d in ti.ndrange(self.num_envs, D):
+        for i_env, i_d in ti.ndrange(self.num_envs, self.dyn.dof):
             self.tau_drive[i_env, i_d] += self.dyn.applied[i_env, i_d]
         for i_env in range(self.num_envs):
-            if self.pushed[i_env] == 0:  # (jn and work: the last iteration's _func_pending, the same impulses)
-                for j in range(D):
-                    self.push_dir[i_env, j] = 0
-                continue
+            self._func_move_by_impulses(i_env, h, inv_h2)
+
+    @ti.func
+    def _func_apply_impulses_env(self, i_env, h, inv_h2):
+        """`_kernel_apply_impulses` for env i_env alone (the per-env layout)."""
+        for i_d in range(self.dyn.dof):
+            self.tau_drive[i_env, i_d] += self.dyn.applied[i_env, i_d]
+        self._func_move_by_impulses(i_env, h, inv_h2)
+
+    @ti.func
+    def _func_move_by_impulses(self, i_env, h, inv_h2):
+        D = ti.static(self.dyn.dof)
+        if self.pushed[i_env] == 0:  # (jn and work: the last iteration's _func_pending_env, the same impulses)
+            for j in range(D):
+                self.push_dir[i_env, j] = 0
+        else:
             for j in range(D):
                 self.tau_contact[i_env, j] += self.jn[i_env, j] * inv_h2
             for i in range(D):
@@ -161,25 +172,30 @@ class RobotInWorld:
     def _kernel_iteration(self, dx: ti.template()):
         """One iteration of the contacts after the liquid's correction dx, then where its impulses move
         the spheres: one launch."""
-        self.contacts.func_iterate(dx)
-        self._func_pending()
+        if ti.static(self.contacts.per_env):
+            for i_env in range(self.num_envs):
+                self.contacts.func_iterate_env(i_env, dx)
+                self._func_pending_env(i_env)
+        else:
+            self.contacts.func_iterate(dx)
+            for i_env in range(self.num_envs):
+                self._func_pending_env(i_env)
 
     @ti.func
-    def _func_pending(self):
+    def _func_pending_env(self, i_env):
         """After each iteration: where the impulses so far will move each listed sphere, J_s A^-1
         sum_t J_t^T P_t, so the next iteration sees every sphere of the chain moved by every push on it
         (two fingertip spheres pushed at once do not each resolve the same overlap)."""
         D = ti.static(self.dyn.dof)
-        for i_env in range(self.num_envs):
-            self.pushed[i_env] = 0
-            if self.contacts.rs_listed_count[i_env] > 0 and self._func_block_response(i_env) == 1:
-                self.pushed[i_env] = 1
-                for k in range(self.contacts.rs_listed_count[i_env]):
-                    i_s = self.contacts.rs_listed[i_env, k]
-                    d = ti.Vector.zero(ti.f64, 3)
-                    for j in range(D):
-                        d += self.jac[i_env, i_s, j] * self.work[i_env, j]
-                    self.contacts.rs_pending[i_env, i_s] = ti.cast(d, ti.f32)
+        self.pushed[i_env] = 0
+        if self.contacts.rs_listed_count[i_env] > 0 and self._func_block_response(i_env) == 1:
+            self.pushed[i_env] = 1
+            for k in range(self.contacts.rs_listed_count[i_env]):
+                i_s = self.contacts.rs_listed[i_env, k]
+                d = ti.Vector.zero(ti.f64, 3)
+                for j in range(D):
+                    d += self.jac[i_env, i_s, j] * self.work[i_env, j]
+                self.contacts.rs_pending[i_env, i_s] = ti.cast(d, ti.f32)
 
     @ti.func
     def _func_held_by_stop(self, i_env, i):
@@ -225,42 +241,63 @@ class RobotInWorld:
         and the other side within an iteration; where the sphere then stands comes from A's factor.
         With reuse, an env whose locks and explicit drives are those of its last factor (of the same M)
         keeps it and its blocks' inverses; the Jacobians and W are always of the current pose."""
+        for i_env in range(self.num_envs):
+            self._func_factor_env(i_env, h, reuse)
+        for i_env, f in ti.ndrange(self.num_envs, 4):
+            self._func_finger_block(i_env, f, h)
+        for i_env, k_listed in ti.ndrange(self.num_envs, self.num_spheres):
+            if k_listed < self.contacts.rs_listed_count[i_env]:
+                self._func_sphere_w(i_env, self.contacts.rs_listed[i_env, k_listed])
+
+    @ti.func
+    def _func_inverse_masses_env(self, i_env, h, reuse):
+        """`_kernel_inverse_masses` for env i_env alone (the per-env layout, CouplerConfig.loops)."""
+        self._func_factor_env(i_env, h, reuse)
+        for f in range(4):
+            self._func_finger_block(i_env, f, h)
+        for k in range(self.contacts.rs_listed_count[i_env]):
+            self._func_sphere_w(i_env, self.contacts.rs_listed[i_env, k])
+
+    @ti.func
+    def _func_factor_env(self, i_env, h, reuse):
+        """Env i_env's factor A = L L^T and the arm block's inverse, unless it listed no sphere or its
+        last factor still holds (a_fresh: factored now)."""
         NA = ti.static(constants.NUM_ARM_DOF)
         D = ti.static(self.dyn.dof)
-        for i_env in range(self.num_envs):
-            self.a_fresh[i_env] = 0
-            if reuse == 0:
-                self.a_valid[i_env] = 0
-            if self.contacts.rs_listed_count[i_env] == 0:
-                continue
+        self.a_fresh[i_env] = 0
+        if reuse == 0:
+            self.a_valid[i_env] = 0
+        if self.contacts.rs_listed_count[i_env] > 0:
             locked = 0
             for i in range(D):
                 if self._func_held_by_stop(i_env, i):
                     locked |= 1 << i
             explicit = self.dyn.factor_explicit[i_env]
-            if self.a_valid[i_env] == 1 and locked == self.a_locked[i_env] and explicit == self.a_explicit[i_env]:
-                continue
-            self.a_valid[i_env] = 1
-            self.a_locked[i_env] = locked
-            self.a_explicit[i_env] = explicit
-            self.a_fresh[i_env] = 1
-            self.dyn.factorisations[i_env] += 1
-            for i, j in ti.ndrange(D, D):
-                self.a_full[i_env, i, j] = self.dyn.M[i_env, i, j]
-                if i == j:
-                    self.a_full[i_env, i, j] += self._func_implicit_diag(i_env, i, h)
-                    if (locked >> i) & 1 == 1:
-                        self.a_full[i_env, i, j] += STOP_LOCK
-            cholesky_factor(self.a_full, i_env, D)
-            for c in range(NA):
-                for i in range(NA):
-                    self.arm_e[i_env, i] = 1.0 if i == c else 0.0
-                cholesky_solve(self.a_full, i_env, self.arm_e, self.arm_x, NA)
-                for i in range(NA):
-                    self.arm_minv[i_env, i, c] = self.arm_x[i_env, i]
-        for i_env, f in ti.ndrange(self.num_envs, 4):
-            if self.a_fresh[i_env] == 0:
-                continue
+            if not (self.a_valid[i_env] == 1 and locked == self.a_locked[i_env]
+                    and explicit == self.a_explicit[i_env]):
+                self.a_valid[i_env] = 1
+                self.a_locked[i_env] = locked
+                self.a_explicit[i_env] = explicit
+                self.a_fresh[i_env] = 1
+                self.dyn.factorisations[i_env] += 1
+                for i, j in ti.ndrange(D, D):
+                    self.a_full[i_env, i, j] = self.dyn.M[i_env, i, j]
+                    if i == j:
+                        self.a_full[i_env, i, j] += self._func_implicit_diag(i_env, i, h)
+                        if (locked >> i) & 1 == 1:
+                            self.a_full[i_env, i, j] += STOP_LOCK
+                cholesky_factor(self.a_full, i_env, D)
+                for c in range(NA):
+                    for i in range(NA):
+                        self.arm_e[i_env, i] = 1.0 if i == c else 0.0
+                    cholesky_solve(self.a_full, i_env, self.arm_e, self.arm_x, NA)
+                    for i in range(NA):
+                        self.arm_minv[i_env, i, c] = self.arm_x[i_env, i]
+
+    @ti.func
+    def _func_finger_block(self, i_env, f, h):
+        """Finger f's 4 x 4 block of A inverted (its base held), where env i_env was factored now."""
+        if self.a_fresh[i_env] == 1:
             m = ti.Matrix.zero(ti.f64, 4, 4)
             for a in ti.static(range(4)):
                 for b in ti.static(range(4)):
@@ -274,36 +311,37 @@ class RobotInWorld:
                         if (self.a_locked[i_env] >> i) & 1 == 1:
                             m[a, b] += STOP_LOCK
             self.finger_minv[i_env, f] = m.inverse()
-        for i_env, k_listed in ti.ndrange(self.num_envs, self.num_spheres):
-            if k_listed >= self.contacts.rs_listed_count[i_env]:
-                continue
-            i_s = self.contacts.rs_listed[i_env, k_listed]
-            p = self.kin.sphere_pos[i_env, i_s]
-            w = ti.Matrix.zero(ti.f64, 3, 3)
-            i_l = self.kin.sphere_link[i_s]
-            for j in range(self.dyn.dof):
-                col = ti.Vector.zero(ti.f64, 3)
-                if self.kin.ancestor[i_l, j] == 1:
-                    col = self._func_jacobian_column(i_env, j, p)
-                self.jac[i_env, i_s, j] = col
-            jac_a = ti.Matrix.zero(ti.f64, 3, NA)  # the columns just stored (zero off the chain)
-            for a in ti.static(range(NA)):
-                col = self.jac[i_env, i_s, a]
+
+    @ti.func
+    def _func_sphere_w(self, i_env, i_s):
+        """Sphere i_s's Jacobian (stored) and its effective inverse mass W_s = J A_b^-1 J^T."""
+        NA = ti.static(constants.NUM_ARM_DOF)
+        p = self.kin.sphere_pos[i_env, i_s]
+        w = ti.Matrix.zero(ti.f64, 3, 3)
+        i_l = self.kin.sphere_link[i_s]
+        for j in range(self.dyn.dof):
+            col = ti.Vector.zero(ti.f64, 3)
+            if self.kin.ancestor[i_l, j] == 1:
+                col = self._func_jacobian_column(i_env, j, p)
+            self.jac[i_env, i_s, j] = col
+        jac_a = ti.Matrix.zero(ti.f64, 3, NA)  # the columns just stored (zero off the chain)
+        for a in ti.static(range(NA)):
+            col = self.jac[i_env, i_s, a]
+            for k in ti.static(range(3)):
+                jac_a[k, a] = col[k]
+        minv = ti.Matrix.zero(ti.f64, NA, NA)
+        for a, b in ti.static(ti.ndrange(NA, NA)):
+            minv[a, b] = self.arm_minv[i_env, a, b]
+        w = jac_a @ minv @ jac_a.transpose()
+        f = self.sphere_finger[i_s]
+        if f >= 0:
+            jac = ti.Matrix.zero(ti.f64, 3, 4)
+            for a in ti.static(range(4)):
+                col = self.jac[i_env, i_s, constants.NUM_ARM_DOF + 4 * f + a]
                 for k in ti.static(range(3)):
-                    jac_a[k, a] = col[k]
-            minv = ti.Matrix.zero(ti.f64, NA, NA)
-            for a, b in ti.static(ti.ndrange(NA, NA)):
-                minv[a, b] = self.arm_minv[i_env, a, b]
-            w = jac_a @ minv @ jac_a.transpose()
-            f = self.sphere_finger[i_s]
-            if f >= 0:
-                jac = ti.Matrix.zero(ti.f64, 3, 4)
-                for a in ti.static(range(4)):
-                    col = self.jac[i_env, i_s, constants.NUM_ARM_DOF + 4 * f + a]
-                    for k in ti.static(range(3)):
-                        jac[k, a] = col[k]
-                w += jac @ self.finger_minv[i_env, f] @ jac.transpose()
-            self.contacts.rs_w[i_env, i_s] = ti.cast(w, ti.f32)
+                    jac[k, a] = col[k]
+            w += jac @ self.finger_minv[i_env, f] @ jac.transpose()
+        self.contacts.rs_w[i_env, i_s] = ti.cast(w, ti.f32)
 
     @ti.kernel
     def _kernel_sync_prev(self):
@@ -351,6 +389,8 @@ class RobotInWorld:
           world      velocities from positions (and XSPH)
           contacts   the spheres' start of the next substep
         world: the mug's mean static force, the health check, the clock.
+        In the per-env layout (CouplerConfig.loops; the CPU's default) each substep's stages run in the
+        same order within one loop over the envs (`_substep_per_env`).
         """
         world, contacts, h = self.world, self.contacts, self.h
         self._begin_step()
@@ -358,6 +398,9 @@ class RobotInWorld:
         contacts.begin_step()
         for k in range(world.cfg.substeps):
             refresh = k % contacts.cfg.mass_matrix_substeps == 0
+            if contacts.per_env:
+                self._substep_per_env(k, refresh)
+                continue
             world.predict(k)
             self._articulation_step(refresh)
             contacts.broad_phase()
@@ -369,6 +412,64 @@ class RobotInWorld:
             world.velocities()
             contacts.end_substep()
         world.end_step()
+
+    def _substep_per_env(self, k: int, refresh: bool) -> None:
+        """Substep k in the per-env layout (CouplerConfig.loops): `step`'s stages in the same order, each
+        env's in turn within one loop over the envs; with PBF, the liquid's own stages (neighbour grid,
+        density constraint, viscosity) stay loops over envs x particles between three such loops."""
+        world, h = self.world, self.h
+        if refresh:
+            self.dyn.evaluate_mass_matrix()  # (independent of the world's prediction, which comes first)
+        alpha, reuse = (k + 1) / world.cfg.substeps, 0 if refresh else 1
+        if not world.fluid_mode:
+            self._kernel_substep(alpha, h, 1.0 / (h * h), reuse)
+            return
+        self._kernel_substep_begin(alpha, h, reuse)
+        world.build_neighbours()
+        for i in range(world.iterations):
+            self._kernel_iteration(world.solve_liquid(i))
+        self._kernel_substep_end(h, 1.0 / (h * h))
+        world.viscosity()
+
+    @ti.func
+    def _func_substep_begin_env(self, i_env, alpha, h, reuse):
+        self.world.func_predict_env(i_env, alpha)
+        self.dyn.func_step_env(i_env, h, 1, 1, reuse)
+        self.kin.forward_env(i_env)
+        self._func_sphere_positions_env(i_env)
+        self.contacts.func_broad_phase_env(i_env)
+        self._func_inverse_masses_env(i_env, h, reuse)
+
+    @ti.func
+    def _func_substep_end_env(self, i_env, h, inv_h2):
+        self._func_apply_impulses_env(i_env, h, inv_h2)
+        self.world.func_velocities_env(i_env)
+        self.contacts.func_end_substep_env(i_env)
+
+    @ti.kernel
+    def _kernel_substep(self, alpha: float, h: ti.f64, inv_h2: ti.f64, reuse: ti.i32):
+        """A whole substep with proxies, one loop over the envs: prediction, the articulation's step,
+        broad phase, W, the proxies' lists, the iterations, the impulses applied, velocities."""
+        for i_env in range(self.num_envs):
+            self._func_substep_begin_env(i_env, alpha, h, reuse)
+            self.world.func_neighbours_env(i_env)
+            for _ in range(self.world.iterations):
+                self.world.func_liquid_env(i_env)
+                self.contacts.func_iterate_env(i_env, self.world.proxy.dx)
+                self._func_pending_env(i_env)
+            self._func_substep_end_env(i_env, h, inv_h2)
+
+    @ti.kernel
+    def _kernel_substep_begin(self, alpha: float, h: ti.f64, reuse: ti.i32):
+        """With PBF, the substep's stages before the neighbour grid, one loop over the envs."""
+        for i_env in range(self.num_envs):
+            self._func_substep_begin_env(i_env, alpha, h, reuse)
+
+    @ti.kernel
+    def _kernel_substep_end(self, h: ti.f64, inv_h2: ti.f64):
+        """With PBF, the substep's stages after the iterations but the viscosity, one loop over the envs."""
+        for i_env in range(self.num_envs):
+            self._func_substep_end_env(i_env, h, inv_h2)
 
     def _begin_step(self) -> None:
         """The step's records cleared; the drives' gravity feed-forward at the current pose (on the

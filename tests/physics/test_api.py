@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dexpour_ti.physics import scene
-from dexpour_ti.physics.config import Liquid, MugGeometry, WorldConfig
+from dexpour_ti.physics.config import CouplerConfig, Liquid, MugGeometry, WorldConfig
 from dexpour_ti.physics.world import World
 
 
@@ -56,6 +56,8 @@ def test_bad_configs_are_refused():
         WorldConfig(static_friction=0.2, dynamic_friction=0.5)
     with pytest.raises(ValueError, match="impossible mug geometry"):
         MugGeometry(wall_thickness=0.05)
+    with pytest.raises(ValueError, match="loops must be one of auto, envs, stages"):
+        CouplerConfig(loops="env")
 
 
 @pytest.fixture(scope="module")

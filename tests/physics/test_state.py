@@ -2,7 +2,8 @@
 the first time (a field a step carries over but the snapshot misses makes the two runs part), for the
 robot closing its hand on the filled mug (contacts with the mug, the liquid and the floor carry
 memory: friction anchors, the mug's give, the stops' push directions), with proxies and with fluid;
-and a snapshot of another scene's size is refused."""
+the same scene with its stages laid out the other way (CouplerConfig.loops: per env or per stage)
+continues from that snapshot bitwise too; and a snapshot of another scene's size is refused."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from dexpour_ti.physics import scene
-from dexpour_ti.physics.config import MugGeometry, WorldConfig
+from dexpour_ti.physics.config import CouplerConfig, MugGeometry, WorldConfig, per_env_loops
 from dexpour_ti.physics.world import World
 from dexpour_ti.robot import constants
 from dexpour_ti.robot.pour_scene import build_scene
@@ -37,9 +38,9 @@ def _observed(sc) -> dict[str, np.ndarray]:
             "touch": sc.robot.contacts.mug_normal_impulses()}
 
 
-def _scene(liquid: str, num_envs: int = 1):
+def _scene(liquid: str, num_envs: int = 1, coupler: CouplerConfig | None = None):
     mug = MugGeometry()
-    return build_scene(num_envs, liquid, spacing=scene.spacing_for_count(mug, 0.7, 300), mug=mug)
+    return build_scene(num_envs, liquid, spacing=scene.spacing_for_count(mug, 0.7, 300), mug=mug, coupler=coupler)
 
 
 @pytest.mark.slow
@@ -63,6 +64,14 @@ def test_restored_scene_continues_bitwise(liquid):
     assert np.array_equal(tau_first, tau_second)
     for key in first:
         assert np.array_equal(first[key], second[key]), key
+    # the other layout of the same stages (the default's per-env loop on a CPU, per-stage loops on a GPU)
+    other = _scene(liquid, coupler=CouplerConfig(loops="stages" if per_env_loops("auto") else "envs"))
+    assert other.robot.contacts.per_env != sc.robot.contacts.per_env
+    other.robot.restore(snap)
+    tau_other = _run(other, targets, window)
+    assert np.array_equal(tau_first, tau_other)
+    for key, value in _observed(other).items():
+        assert np.array_equal(first[key], value), key
 
 
 def test_snapshot_of_another_size_is_refused():
