@@ -1,7 +1,7 @@
 """Benchmark of the physics core: the prescribed-tilt pour of a filled mug into the bowl, batched.
 
     python bench/physics.py --liquid {proxy,fluid} --num-envs N --particles K --seconds S
-        [--scene {pour,robot}] [--mass-matrix-substeps M] --backend taichi-cpu --json OUT
+        [--scene {pour,robot}] [--mass-matrix-substeps M] [--loops {auto,envs,stages}] --backend taichi-cpu --json OUT
 
 Prints (and writes with --json) one JSON object: liquid, num_envs, particles, dt, substeps, sim_seconds,
 wall_seconds, env_steps_per_s, particle_substeps_per_s, cores_busy (CPU seconds per wall second of the
@@ -12,7 +12,8 @@ taichi_frontend_cache (DEXPOUR_TAICHI_FRONTEND_CACHE=0 compiles without dexpour_
 launches per control step, the coupling's counted limits (joints a contact pushed onto a stop,
 overlaps deeper than one iteration may resolve, robot-mug friction-cone clamps; summed over envs at
 every 10th step), the substeps between evaluations of the robot's mass matrix and its factors
-(--mass-matrix-substeps, 16: once per control step; 1: every substep), the 23 x 23 factors per env
+(--mass-matrix-substeps, 16: once per control step; 1: every substep), the stages' layout (loops: envs or
+stages, CouplerConfig.loops; the profile of "stages" gives each stage its own line), the 23 x 23 factors per env
 and control step (mean over the same steps), and the deepest robot sphere in the mug's solid and in the floor (each env's worst
 over the run, checked every 10 steps: p99 and max over envs, mm).
 --profile prints Taichi's kernel profile to stderr and adds the ten costliest kernels to the JSON (each
@@ -37,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _emit import emit
 
 from dexpour_ti import backend, cli, taichi_frontend
-from dexpour_ti.physics.config import CouplerConfig
+from dexpour_ti.physics.config import LOOPS, CouplerConfig
 
 FILL = 0.7
 POUR_ORIGIN = np.array([0.36, 0.0, 0.52])  # mug frame origin during the pour [m]; bowl at (0.5, 0)
@@ -77,11 +78,11 @@ def build(mode: str, num_envs: int, particles: int):
 
 
 def build_robot(mode: str, num_envs: int, particles: int, seed: int = 0,
-                mass_matrix_substeps: int = CouplerConfig.mass_matrix_substeps):
+                mass_matrix_substeps: int = CouplerConfig.mass_matrix_substeps, loops: str = CouplerConfig.loops):
     """The full scene: robot + mug (filled) + bowl, the robot under random joint targets (new every 0.5 s)."""
     from dexpour_ti.robot.stress import random_target_scene
 
-    coupler = CouplerConfig(mass_matrix_substeps=mass_matrix_substeps)
+    coupler = CouplerConfig(mass_matrix_substeps=mass_matrix_substeps, loops=loops)
     sc = random_target_scene(num_envs, mode, particles, seed=seed, coupler=coupler)
     return sc.world, sc.particles, sc.advance, sc
 
@@ -96,6 +97,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="pour: the prescribed tilt; robot: the full scene under random joint targets (seed)")
     parser.add_argument("--mass-matrix-substeps", type=cli.positive_int, default=CouplerConfig.mass_matrix_substeps,
                         help="robot scene: substeps between evaluations of the robot's mass matrix and its factors")
+    parser.add_argument("--loops", choices=LOOPS, default=CouplerConfig.loops,
+                        help="robot scene: the stages' layout (CouplerConfig.loops; 'stages' profiles each stage apart)")
     parser.add_argument("--profile", action="store_true", help="Taichi's kernel profiler (slows the run a little)")
     args = cli.parse(parser, argv)
     backend.init_backend(args.backend, kernel_profiler=args.profile)
@@ -104,7 +107,7 @@ def main(argv: list[str] | None = None) -> None:
     sc = None
     if args.scene == "robot":
         world, n, advance, sc = build_robot(args.liquid, args.num_envs, args.particles, args.seed,
-                                            args.mass_matrix_substeps)
+                                            args.mass_matrix_substeps, args.loops)
     else:
         world, n = build(args.liquid, args.num_envs, args.particles)
 
@@ -168,6 +171,7 @@ def main(argv: list[str] | None = None) -> None:
         out["dof"] = 23
         out["kernel_launches_per_step"] = launches
         out["mass_matrix_substeps"] = args.mass_matrix_substeps
+        out["loops"] = "envs" if sc.robot.contacts.per_env else "stages"
         out["factorisations_per_env_step"] = round(factors / (samples * args.num_envs), 2)
         for name, d in (("mug", depth_mug), ("floor", depth_floor)):
             out[f"depth_{name}_mm_p99"] = round(float(np.percentile(d, 99)) * 1e3, 3)
