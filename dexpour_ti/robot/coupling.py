@@ -415,13 +415,14 @@ class RobotInWorld:
 
     def _substep_per_env(self, k: int, refresh: bool) -> None:
         """Substep k in the per-env layout (CouplerConfig.loops): `step`'s stages in the same order, each
-        env's in turn within one loop over the envs; with PBF, the liquid's own stages (neighbour grid,
-        density constraint, viscosity) stay loops over envs x particles between three such loops."""
+        env's in turn within one loop over the envs; with PBF (or more proxies than an all-pairs list
+        takes), the liquid's own stages (neighbour grid, its constraint, viscosity) stay loops over envs x
+        particles between three such loops."""
         world, h = self.world, self.h
         if refresh:
             self.dyn.evaluate_mass_matrix()  # (independent of the world's prediction, which comes first)
         alpha, reuse = (k + 1) / world.cfg.substeps, 0 if refresh else 1
-        if not world.fluid_mode:
+        if not world.fluid_mode and world.grid.brute_force:  # (proxies: their all-pairs lists per env)
             self._kernel_substep(alpha, h, 1.0 / (h * h), reuse)
             return
         self._kernel_substep_begin(alpha, h, reuse)
