@@ -44,7 +44,7 @@ test-fast: $(STAMP)
 # `make train-pure` is the paper's method (pure PPO) on the same preset; the paper's scale is
 # `--preset paper` on a GPU; see README for the rest.
 train: $(STAMP)
-	@echo "[train] behaviour cloning (16 expert episodes, 1 DAgger round) + 50 PPO iterations, proxies, about 4 min on 2 cores"
+	@echo "[train] behaviour cloning (16 expert episodes, 1 DAgger round) + 50 PPO iterations, proxies, about 4 min on 2 cores (2 once the kernels are cached)"
 	$(PY) train/ppo.py --preset quick --demos 16 --dagger-rounds 1 --ablation full --iterations 50 --seed 1 \
 	  --backend $(BACKEND) --run-dir runs/ppo/quick --overwrite
 
