@@ -246,10 +246,11 @@ class CouplerConfig:
     effort limit or a stop's lock starts or stops binding. 1: every substep."""
 
     loops: str = "auto"
-    """How the contact iterations' stages loop: "envs", one parallel loop over the envs with each env's
-    stages in turn (one thread-pool task per iteration: a CPU's round trip through its pool, tens of
-    microseconds, costs more than most stages' work); "stages", each stage a parallel loop over envs x
-    items (a GPU's layout: thousands of threads); "auto", envs on the CPU. Both give the same numbers."""
+    """How the coupled step's stages loop: "envs", one parallel loop over the envs per substep, each env's
+    stages in turn (with PBF, around the liquid's own stages; a CPU's round trip through its thread pool,
+    tens of microseconds, costs more than most stages' work); "stages", each stage a parallel loop over
+    envs x items (a GPU's layout: thousands of threads); "auto", envs on the CPU. Both give the same
+    numbers (bitwise on the CPU, which builds without fast math)."""
 
     def __post_init__(self) -> None:
         if self.loops not in LOOPS:

@@ -317,7 +317,6 @@ class RobotInWorld:
         """Sphere i_s's Jacobian (stored) and its effective inverse mass W_s = J A_b^-1 J^T."""
         NA = ti.static(constants.NUM_ARM_DOF)
         p = self.kin.sphere_pos[i_env, i_s]
-        w = ti.Matrix.zero(ti.f64, 3, 3)
         i_l = self.kin.sphere_link[i_s]
         for j in range(self.dyn.dof):
             col = ti.Vector.zero(ti.f64, 3)
@@ -434,15 +433,17 @@ class RobotInWorld:
 
     @ti.func
     def _func_substep_begin_env(self, i_env, alpha, h, reuse):
+        """Env i_env's stages before the liquid's lists: prediction, the articulation's step, broad
+        phase, W."""
         self.world.func_predict_env(i_env, alpha)
-        self.dyn.func_step_env(i_env, h, 1, 1, reuse)
-        self.kin.forward_env(i_env)
-        self._func_sphere_positions_env(i_env)
+        self._func_articulation_step_env(i_env, h, 1, 1, reuse)
         self.contacts.func_broad_phase_env(i_env)
         self._func_inverse_masses_env(i_env, h, reuse)
 
     @ti.func
     def _func_substep_end_env(self, i_env, h, inv_h2):
+        """Env i_env's stages after the iterations: the impulses move the articulation, velocities (XSPH
+        apart), the spheres' next start."""
         self._func_apply_impulses_env(i_env, h, inv_h2)
         self.world.func_velocities_env(i_env)
         self.contacts.func_end_substep_env(i_env)
@@ -499,9 +500,14 @@ class RobotInWorld:
         """`dyn.step(h, forward=False)`, then the kinematics and the spheres' centres at the new pose: one
         launch, one loop over the envs (each env's stages in turn)."""
         for i_env in range(self.num_envs):
-            self.dyn.func_step_env(i_env, h, drive, enforce_limits, reuse)
-            self.kin.forward_env(i_env)
-            self._func_sphere_positions_env(i_env)
+            self._func_articulation_step_env(i_env, h, drive, enforce_limits, reuse)
+
+    @ti.func
+    def _func_articulation_step_env(self, i_env, h, drive, enforce_limits, reuse):
+        """Env i_env's implicit step, then its kinematics and spheres' centres at the new pose."""
+        self.dyn.func_step_env(i_env, h, drive, enforce_limits, reuse)
+        self.kin.forward_env(i_env)
+        self._func_sphere_positions_env(i_env)
 
     def snapshot(self) -> dict[str, dict]:
         """The whole scene's state (world, contacts, articulation, coupler), copied out."""
