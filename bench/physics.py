@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     clamps: dict[str, int] = {}
     depth_mug = np.full(args.num_envs, -np.inf)
     depth_floor = np.full(args.num_envs, -np.inf)
-    factors, samples = 0, 0
+    factors, locks, samples = 0, 0, 0
     t0, cpu0 = time.perf_counter(), time.process_time()
     for k in range(1, steps):
         advance(k)
@@ -140,6 +140,7 @@ def main(argv: list[str] | None = None) -> None:
             floor, mug = sphere_depths(sc.robot)
             depth_floor, depth_mug = np.maximum(depth_floor, floor.max(axis=1)), np.maximum(depth_mug, mug.max(axis=1))
             factors, samples = factors + int(sc.robot.factorisation_count().sum()), samples + 1
+            locks += int(sc.robot.stop_lock_count().sum())
     ti.sync()
     wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     from dexpour_ti.physics.accounting import LiquidAccounting
@@ -173,6 +174,7 @@ def main(argv: list[str] | None = None) -> None:
         out["mass_matrix_substeps"] = args.mass_matrix_substeps
         out["loops"] = "envs" if sc.robot.contacts.per_env else "stages"
         out["factorisations_per_env_step"] = round(factors / (samples * args.num_envs), 2)
+        out["stop_locks_sampled"] = locks  # joints locked on meeting a stop within the iterations
         for name, d in (("mug", depth_mug), ("floor", depth_floor)):
             out[f"depth_{name}_mm_p99"] = round(float(np.percentile(d, 99)) * 1e3, 3)
             out[f"depth_{name}_mm_max"] = round(float(d.max()) * 1e3, 3)

@@ -12,7 +12,8 @@ env_steps_per_s, and every counted clamp (RobotInWorld.clamp_counts), summed ove
 joint_limit_clamps (joints a contact pushed onto a stop), depenetration_caps (contact-iterations
 whose overlap was deeper than one iteration may resolve), friction_cone_clamps (robot-mug
 contact-iterations that met the Coulomb cone), speed_capped_particles, pbf_capped_corrections and
-neighbour_overflow (the world's). Nothing projects a sphere out of the mug or the floor:
+neighbour_overflow (the world's); and stop_locks (times the iterations found a joint pushed onto a
+stop and locked it: a cost, not a clamp). Nothing projects a sphere out of the mug or the floor:
 the depths are what the contact impulses left.
 """
 
@@ -49,11 +50,13 @@ def main(argv: list[str] | None = None) -> None:
     worst_floor = worst_mug = -np.inf
     over = np.zeros(args.num_envs, bool)
     nan = False
+    stop_locks = 0
     t0 = time.perf_counter()
     for k in tqdm(range(args.steps), desc="random targets", unit="step", mininterval=5.0):
         sc.advance(k)
         for name, count in sc.robot.clamp_counts().items():
             clamps[name] = clamps.get(name, 0) + int(count.sum())
+        stop_locks += int(sc.robot.stop_lock_count().sum())
         if k % args.check_every == 0 or k == args.steps - 1:
             q, qd = sc.robot.state()
             nan |= not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)))
@@ -75,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
         "worst_mug_mm": round(worst_mug * 1e3, 3), "envs_over_2mm": int(over.sum()), "nan": bool(nan),
         "blown_up_envs": int(sc.world.blown_up_envs().sum()), "left_world_envs": int(left.sum()), "wall_seconds": round(wall, 1),
         "env_steps_per_s": round(args.num_envs * args.steps / wall, 1),
-        **clamps,
+        "stop_locks": stop_locks, **clamps,
     }, args.json)
 
 

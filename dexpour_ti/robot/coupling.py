@@ -46,7 +46,7 @@ class RobotInWorld:
     """A `World` with the Franka + Allegro articulation coupled to it (one robot per env) through the
     collision spheres' contacts (`contacts`)."""
 
-    STATE = ("push_dir", "limit_clamps", "tau_contact", "tau_drive")
+    STATE = ("push_dir", "limit_clamps", "stop_locks", "tau_contact", "tau_drive")
     """Carried from one control step to the next (physics/state.py), besides the world's, the
     contacts' and the articulation's."""
     PARAMS = ()
@@ -65,6 +65,7 @@ class RobotInWorld:
         self.pushed = ti.field(ti.i32, shape=B)  # _func_pending_env found impulses: jn, work hold their response
         self.push_dir = ti.field(ti.i32, shape=(B, model.dof))  # sign of the last contact step dq per joint
         self.limit_clamps = ti.field(ti.i32, shape=B)  # joints a contact impulse pushed onto a stop, this step
+        self.stop_locks = ti.field(ti.i32, shape=B)  # stops met within a substep's iterations, this step
         self.tau_contact = ti.field(ti.f64, shape=(B, model.dof))  # sums over the step's substeps [N m]:
         self.tau_drive = ti.field(ti.f64, shape=(B, model.dof))  # of the contacts' and the drives' torques
         S, D = model.num_spheres, model.dof
@@ -169,26 +170,29 @@ class RobotInWorld:
         return pushed
 
     @ti.kernel
-    def _kernel_iteration(self, dx: ti.template()):
+    def _kernel_iteration(self, dx: ti.template(), h: ti.f64):
         """One iteration of the contacts after the liquid's correction dx, then where its impulses move
         the spheres: one launch."""
         if ti.static(self.contacts.per_env):
             for i_env in range(self.num_envs):
                 self.contacts.func_iterate_env(i_env, dx)
-                self._func_pending_env(i_env)
+                self._func_pending_env(i_env, h)
         else:
             self.contacts.func_iterate(dx)
             for i_env in range(self.num_envs):
-                self._func_pending_env(i_env)
+                self._func_pending_env(i_env, h)
 
     @ti.func
-    def _func_pending_env(self, i_env):
+    def _func_pending_env(self, i_env, h):
         """After each iteration: where the impulses so far will move each listed sphere, J_s A^-1
         sum_t J_t^T P_t, so the next iteration sees every sphere of the chain moved by every push on it
-        (two fingertip spheres pushed at once do not each resolve the same overlap)."""
+        (two fingertip spheres pushed at once do not each resolve the same overlap). Joints that step
+        would push past a stop are held by it from now on (`_func_stops_met`)."""
         D = ti.static(self.dyn.dof)
         self.pushed[i_env] = 0
         if self.contacts.rs_listed_count[i_env] > 0 and self._func_block_response(i_env) == 1:
+            if self._func_stops_met(i_env, h) == 1:
+                self._func_block_response(i_env)
             self.pushed[i_env] = 1
             for k in range(self.contacts.rs_listed_count[i_env]):
                 i_s = self.contacts.rs_listed[i_env, k]
@@ -196,6 +200,32 @@ class RobotInWorld:
                 for j in range(D):
                     d += self.jac[i_env, i_s, j] * self.work[i_env, j]
                 self.contacts.rs_pending[i_env, i_s] = ti.cast(d, ti.f32)
+
+    @ti.func
+    def _func_stops_met(self, i_env, h):
+        """The joints the impulses so far would push past a stop (by more than STOP_TOLERANCE) and that
+        A does not lock yet become locked: A is factored again and W of the listed spheres follows, so
+        the next iterations see the stop hold the joint, and the sphere's share of each correction goes
+        to the other side (the joint limits as one-sided constraints, their active set grown within the
+        substep). Returns whether any did (the caller recomputes the response). Counted in
+        `stop_locks`."""
+        D = ti.static(self.dyn.dof)
+        met = 0
+        for i in range(D):
+            q_new = self.dyn.q[i_env, i] + self.work[i_env, i]
+            if ((self.a_locked[i_env] >> i) & 1 == 0
+                    and (q_new < self.dyn.lower[i] - STOP_TOLERANCE or q_new > self.dyn.upper[i] + STOP_TOLERANCE)):
+                met |= 1 << i
+        hit = 0
+        if met != 0:
+            hit = 1
+            self.stop_locks[i_env] += 1
+            self._func_factor(i_env, self.a_locked[i_env] | met, h)
+            for f in range(4):
+                self._func_finger_block(i_env, f, h)
+            for k in range(self.contacts.rs_listed_count[i_env]):
+                self._func_sphere_w(i_env, self.contacts.rs_listed[i_env, k])
+        return hit
 
     @ti.func
     def _func_held_by_stop(self, i_env, i):
@@ -262,7 +292,6 @@ class RobotInWorld:
     def _func_factor_env(self, i_env, h, reuse):
         """Env i_env's factor A = L L^T and the arm block's inverse, unless it listed no sphere or its
         last factor still holds (a_fresh: factored now)."""
-        NA = ti.static(constants.NUM_ARM_DOF)
         D = ti.static(self.dyn.dof)
         self.a_fresh[i_env] = 0
         if reuse == 0:
@@ -272,27 +301,34 @@ class RobotInWorld:
             for i in range(D):
                 if self._func_held_by_stop(i_env, i):
                     locked |= 1 << i
-            explicit = self.dyn.factor_explicit[i_env]
             if not (self.a_valid[i_env] == 1 and locked == self.a_locked[i_env]
-                    and explicit == self.a_explicit[i_env]):
-                self.a_valid[i_env] = 1
-                self.a_locked[i_env] = locked
-                self.a_explicit[i_env] = explicit
-                self.a_fresh[i_env] = 1
-                self.dyn.factorisations[i_env] += 1
-                for i, j in ti.ndrange(D, D):
-                    self.a_full[i_env, i, j] = self.dyn.M[i_env, i, j]
-                    if i == j:
-                        self.a_full[i_env, i, j] += self._func_implicit_diag(i_env, i, h)
-                        if (locked >> i) & 1 == 1:
-                            self.a_full[i_env, i, j] += STOP_LOCK
-                cholesky_factor(self.a_full, i_env, D)
-                for c in range(NA):
-                    for i in range(NA):
-                        self.arm_e[i_env, i] = 1.0 if i == c else 0.0
-                    cholesky_solve(self.a_full, i_env, self.arm_e, self.arm_x, NA)
-                    for i in range(NA):
-                        self.arm_minv[i_env, i, c] = self.arm_x[i_env, i]
+                    and self.dyn.factor_explicit[i_env] == self.a_explicit[i_env]):
+                self._func_factor(i_env, locked, h)
+
+    @ti.func
+    def _func_factor(self, i_env, locked, h):
+        """Env i_env's A (the joints of bit mask `locked` held by their stops) factored, A = L L^T, and
+        the arm block's inverse."""
+        NA = ti.static(constants.NUM_ARM_DOF)
+        D = ti.static(self.dyn.dof)
+        self.a_valid[i_env] = 1
+        self.a_locked[i_env] = locked
+        self.a_explicit[i_env] = self.dyn.factor_explicit[i_env]
+        self.a_fresh[i_env] = 1
+        self.dyn.factorisations[i_env] += 1
+        for i, j in ti.ndrange(D, D):
+            self.a_full[i_env, i, j] = self.dyn.M[i_env, i, j]
+            if i == j:
+                self.a_full[i_env, i, j] += self._func_implicit_diag(i_env, i, h)
+                if (locked >> i) & 1 == 1:
+                    self.a_full[i_env, i, j] += STOP_LOCK
+        cholesky_factor(self.a_full, i_env, D)
+        for c in range(NA):
+            for i in range(NA):
+                self.arm_e[i_env, i] = 1.0 if i == c else 0.0
+            cholesky_solve(self.a_full, i_env, self.arm_e, self.arm_x, NA)
+            for i in range(NA):
+                self.arm_minv[i_env, i, c] = self.arm_x[i_env, i]
 
     @ti.func
     def _func_finger_block(self, i_env, f, h):
@@ -406,7 +442,7 @@ class RobotInWorld:
             self._kernel_inverse_masses(h, 0 if refresh else 1)
             world.build_neighbours()
             for i in range(world.iterations):
-                self._kernel_iteration(world.solve_liquid(i))
+                self._kernel_iteration(world.solve_liquid(i), h)
             self._kernel_apply_impulses(h, 1.0 / (h * h))
             world.velocities()
             contacts.end_substep()
@@ -427,7 +463,7 @@ class RobotInWorld:
         self._kernel_substep_begin(alpha, h, reuse)
         world.build_neighbours()
         for i in range(world.iterations):
-            self._kernel_iteration(world.solve_liquid(i))
+            self._kernel_iteration(world.solve_liquid(i), h)
         self._kernel_substep_end(h, 1.0 / (h * h))
         world.viscosity()
 
@@ -458,7 +494,7 @@ class RobotInWorld:
             for _ in range(self.world.iterations):
                 self.world.func_liquid_env(i_env)
                 self.contacts.func_iterate_env(i_env, self.world.proxy.dx)
-                self._func_pending_env(i_env)
+                self._func_pending_env(i_env, h)
             self._func_substep_end_env(i_env, h, inv_h2)
 
     @ti.kernel
@@ -477,6 +513,7 @@ class RobotInWorld:
         """The step's records cleared; the drives' gravity feed-forward at the current pose (on the
         device: no host round-trip per step)."""
         self.limit_clamps.fill(0)
+        self.stop_locks.fill(0)
         self.dyn.velocity_clamped.fill(0)
         self.dyn.factorisations.fill(0)
         self.tau_contact.fill(0)
@@ -539,6 +576,11 @@ class RobotInWorld:
         """Per env: joints a contact impulse would have pushed past a stop (held there instead) over the
         last control step, (num_envs,) int."""
         return self.limit_clamps.to_numpy()
+
+    def stop_lock_count(self) -> np.ndarray:
+        """Per env: times a substep's iterations found joints pushed onto a stop and locked them (A
+        factored again) over the last control step, (num_envs,) int: a cost, not a clamp."""
+        return self.stop_locks.to_numpy()
 
     def factorisation_count(self) -> np.ndarray:
         """Per env: 23 x 23 factors computed over the last control step (the articulation's implicit

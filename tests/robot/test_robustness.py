@@ -22,8 +22,11 @@ NUM_ENVS, STEPS = 16, 300
 def test_random_joint_targets_stay_healthy():
     sc = random_target_scene(NUM_ENVS, "proxy", 32, seed=5)
     worst_floor = worst_mug = 0.0
+    limit_clamps = stop_locks = 0
     for k in range(STEPS):
         sc.advance(k)
+        limit_clamps += int(sc.robot.limit_clamp_count().sum())
+        stop_locks += int(sc.robot.stop_lock_count().sum())
         if k % 5 == 0:
             q, qd = sc.robot.state()
             assert np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
@@ -32,7 +35,10 @@ def test_random_joint_targets_stay_healthy():
             worst_floor, worst_mug = max(worst_floor, float(floor.max())), max(worst_mug, float(mug.max()))
         if k % 25 == 0:
             _assert_kept_factors_are_current(sc.robot)
-    print(f"random targets: deepest sphere in the floor {worst_floor * 1e3:.2f} mm, in the mug {worst_mug * 1e3:.2f} mm")
+    print(f"random targets: deepest sphere in the floor {worst_floor * 1e3:.2f} mm, in the mug {worst_mug * 1e3:.2f} mm, "
+          f"stops met in the iterations {stop_locks}, joints clamped at a stop after the solve {limit_clamps}")
+    # the stops the iterations meet are locked there, so none is left to clamp after the solve
+    assert stop_locks > 0 and limit_clamps == 0
     assert np.all(np.isfinite(sc.world.particle_positions()))
     assert worst_floor < 0.002
     assert worst_mug < 0.002
@@ -49,7 +55,8 @@ def _assert_kept_factors_are_current(robot):
     ref = implicit_system(M, robot.a_explicit.to_numpy(), h, robot.a_locked.to_numpy(), STOP_LOCK)
     assert valid.any()
     assert factor_error(robot.a_full.to_numpy()[valid], ref[valid]) < 1e-12
-    assert np.all(robot.factorisation_count() < 2 * robot.world.cfg.substeps)  # the factors were kept
+    # the factors were kept (a stop met within the iterations factors the contacts' system once more)
+    assert np.all(robot.factorisation_count() - robot.stop_lock_count() < 2 * robot.world.cfg.substeps)
 
 
 def test_sphere_depths_measure_overlap_exactly():
