@@ -12,7 +12,9 @@ The robot's stages, per substep:
      blocks (A_b: the arm's 7 x 7 with the hand locked, each finger's 4 x 4): the solve shares each
      contact impulse (with the mug, the particles, the floor, the stand, the bowl) between the sphere
      and the other side by W;
-  3. after each iteration, where the impulses so far move every listed sphere, through A's factor;
+  3. after each iteration, where the impulses so far move every listed sphere, through A's factor; a
+     joint they would push past a stop is locked and A factored again (W follows) before the next
+     iteration, so the stop, not a clamp after the solve, holds it;
   4. after the iterations, the substep's impulses on the spheres move the articulation through A's
      factor (XPBD: dq and dq / h): every sphere ends where the last iteration put it, the joint
      velocities carry the impulse on, and the drives feel the contacts as the state they start the
@@ -66,6 +68,8 @@ class RobotInWorld:
         self.push_dir = ti.field(ti.i32, shape=(B, model.dof))  # sign of the last contact step dq per joint
         self.limit_clamps = ti.field(ti.i32, shape=B)  # joints a contact impulse pushed onto a stop, this step
         self.stop_locks = ti.field(ti.i32, shape=B)  # stops met within a substep's iterations, this step
+        self.a_extra = ti.field(ti.i32, shape=B)  # joints (bits) the substep's iterations found pushed onto a stop
+        self.a_relock = ti.field(ti.i32, shape=B)  # the system is to be factored (again) before the next pass
         self.tau_contact = ti.field(ti.f64, shape=(B, model.dof))  # sums over the step's substeps [N m]:
         self.tau_drive = ti.field(ti.f64, shape=(B, model.dof))  # of the contacts' and the drives' torques
         S, D = model.num_spheres, model.dof
@@ -170,44 +174,55 @@ class RobotInWorld:
         return pushed
 
     @ti.kernel
-    def _kernel_iteration(self, dx: ti.template(), h: ti.f64):
-        """One iteration of the contacts after the liquid's correction dx, then where its impulses move
-        the spheres: one launch."""
+    def _kernel_iteration(self, dx: ti.template(), h: ti.f64, reuse: ti.i32, last: ti.i32):
+        """One pass of the iterations, one launch: the system factored where it is due (`_func_system_env`:
+        in the per-env layout the substep's first, and after stops met), then, unless `last` (the pass
+        after the last iteration), one iteration of the contacts after the liquid's correction dx and
+        where its impulses move the spheres."""
         if ti.static(self.contacts.per_env):
             for i_env in range(self.num_envs):
-                self.contacts.func_iterate_env(i_env, dx)
-                self._func_pending_env(i_env, h)
+                self._func_system_env(i_env, h, reuse)
+                if last == 0:
+                    self.contacts.func_iterate_env(i_env, dx)
+                    self._func_pending_env(i_env)
         else:
-            self.contacts.func_iterate(dx)
             for i_env in range(self.num_envs):
-                self._func_pending_env(i_env, h)
+                self._func_system_env(i_env, h, reuse)
+            if last == 0:
+                self.contacts.func_iterate(dx)
+                for i_env in range(self.num_envs):
+                    self._func_pending_env(i_env)
 
     @ti.func
-    def _func_pending_env(self, i_env, h):
+    def _func_pending_env(self, i_env):
         """After each iteration: where the impulses so far will move each listed sphere, J_s A^-1
         sum_t J_t^T P_t, so the next iteration sees every sphere of the chain moved by every push on it
         (two fingertip spheres pushed at once do not each resolve the same overlap). Joints that step
-        would push past a stop are held by it from now on (`_func_stops_met`)."""
-        D = ti.static(self.dyn.dof)
+        would push past a stop are to be held by it from the next pass on (`_func_stops_met`)."""
         self.pushed[i_env] = 0
         if self.contacts.rs_listed_count[i_env] > 0 and self._func_block_response(i_env) == 1:
-            if self._func_stops_met(i_env, h) == 1:
-                self._func_block_response(i_env)
-            self.pushed[i_env] = 1
-            for k in range(self.contacts.rs_listed_count[i_env]):
-                i_s = self.contacts.rs_listed[i_env, k]
-                d = ti.Vector.zero(ti.f64, 3)
-                for j in range(D):
-                    d += self.jac[i_env, i_s, j] * self.work[i_env, j]
-                self.contacts.rs_pending[i_env, i_s] = ti.cast(d, ti.f32)
+            self._func_stops_met(i_env)
+            self._func_pending_positions(i_env)
 
     @ti.func
-    def _func_stops_met(self, i_env, h):
-        """The joints the impulses so far would push past a stop (by more than STOP_TOLERANCE) and that
-        A does not lock yet become locked: A is factored again and W of the listed spheres follows, so
-        the next iterations see the stop hold the joint, and the sphere's share of each correction goes
-        to the other side (the joint limits as one-sided constraints, their active set grown within the
-        substep). Returns whether any did (the caller recomputes the response). Counted in
+    def _func_pending_positions(self, i_env):
+        """rs_pending = J_s work of every listed sphere (work: the joint step of the impulses so far)."""
+        D = ti.static(self.dyn.dof)
+        self.pushed[i_env] = 1
+        for k in range(self.contacts.rs_listed_count[i_env]):
+            i_s = self.contacts.rs_listed[i_env, k]
+            d = ti.Vector.zero(ti.f64, 3)
+            for j in range(D):
+                d += self.jac[i_env, i_s, j] * self.work[i_env, j]
+            self.contacts.rs_pending[i_env, i_s] = ti.cast(d, ti.f32)
+
+    @ti.func
+    def _func_stops_met(self, i_env):
+        """The joints the impulses so far would push past a stop (by more than STOP_TOLERANCE) that A
+        does not lock yet are to be locked (`a_extra`): before the next pass A is factored again with
+        them held and W of the listed spheres follows (`_func_system_env`), so the next iterations see
+        the stop hold the joint and the sphere's share of each correction goes to the other side (the
+        joint limits as one-sided constraints, their active set grown within the substep). Counted in
         `stop_locks`."""
         D = ti.static(self.dyn.dof)
         met = 0
@@ -216,16 +231,21 @@ class RobotInWorld:
             if ((self.a_locked[i_env] >> i) & 1 == 0
                     and (q_new < self.dyn.lower[i] - STOP_TOLERANCE or q_new > self.dyn.upper[i] + STOP_TOLERANCE)):
                 met |= 1 << i
-        hit = 0
         if met != 0:
-            hit = 1
             self.stop_locks[i_env] += 1
-            self._func_factor(i_env, self.a_locked[i_env] | met, h)
-            for f in range(4):
-                self._func_finger_block(i_env, f, h)
-            for k in range(self.contacts.rs_listed_count[i_env]):
-                self._func_sphere_w(i_env, self.contacts.rs_listed[i_env, k])
-        return hit
+            self.a_extra[i_env] |= met
+            self.a_relock[i_env] = 1
+
+    @ti.func
+    def _func_system_env(self, i_env, h, reuse):
+        """Where due (`a_relock`), env i_env's system factored and W of its listed spheres
+        (`_func_inverse_masses_env`), then, if the iterations have pushed, where their impulses move
+        the spheres through the new factor. The one place a per-env kernel builds the system."""
+        if self.a_relock[i_env] == 1:
+            self.a_relock[i_env] = 0
+            self._func_inverse_masses_env(i_env, h, reuse)
+            if self.pushed[i_env] == 1 and self._func_block_response(i_env) == 1:
+                self._func_pending_positions(i_env)
 
     @ti.func
     def _func_held_by_stop(self, i_env, i):
@@ -272,6 +292,9 @@ class RobotInWorld:
         With reuse, an env whose locks and explicit drives are those of its last factor (of the same M)
         keeps it and its blocks' inverses; the Jacobians and W are always of the current pose."""
         for i_env in range(self.num_envs):
+            self.a_extra[i_env] = 0
+            self.a_relock[i_env] = 0
+            self.pushed[i_env] = 0
             self._func_factor_env(i_env, h, reuse)
         for i_env, f in ti.ndrange(self.num_envs, 4):
             self._func_finger_block(i_env, f, h)
@@ -297,7 +320,7 @@ class RobotInWorld:
         if reuse == 0:
             self.a_valid[i_env] = 0
         if self.contacts.rs_listed_count[i_env] > 0:
-            locked = 0
+            locked = self.a_extra[i_env]  # (the stops the substep's iterations met)
             for i in range(D):
                 if self._func_held_by_stop(i_env, i):
                     locked |= 1 << i
@@ -419,13 +442,15 @@ class RobotInWorld:
             world      the liquid's own constraint (PBF density or proxy contacts), Jacobi
             contacts   per particle (that correction, statics, spheres, mug); spheres vs mug and
                        statics; the mug's impulses applied; mug vs statics
-            robot      where the impulses so far move every listed sphere
+            robot      where the impulses so far move every listed sphere; a joint they push past
+                       a stop is locked, the system factored again before the next iteration
           robot      the substep's impulses move the articulation (the joints feel the contacts)
           world      velocities from positions (and XSPH)
           contacts   the spheres' start of the next substep
         world: the mug's mean static force, the health check, the clock.
         In the per-env layout (CouplerConfig.loops; the CPU's default) each substep's stages run in the
-        same order within one loop over the envs (`_substep_per_env`).
+        same order within one loop over the envs (`_substep_per_env`), the system factored at the first
+        pass of the iterations (`_func_system_env`).
         """
         world, contacts, h = self.world, self.contacts, self.h
         self._begin_step()
@@ -441,8 +466,7 @@ class RobotInWorld:
             contacts.broad_phase()
             self._kernel_inverse_masses(h, 0 if refresh else 1)
             world.build_neighbours()
-            for i in range(world.iterations):
-                self._kernel_iteration(world.solve_liquid(i), h)
+            self._iterations(h, 1)
             self._kernel_apply_impulses(h, 1.0 / (h * h))
             world.velocities()
             contacts.end_substep()
@@ -462,19 +486,30 @@ class RobotInWorld:
             return
         self._kernel_substep_begin(alpha, h, reuse)
         world.build_neighbours()
-        for i in range(world.iterations):
-            self._kernel_iteration(world.solve_liquid(i), h)
+        self._iterations(h, reuse)
         self._kernel_substep_end(h, 1.0 / (h * h))
         world.viscosity()
+
+    def _iterations(self, h: float, reuse: int) -> None:
+        """The iterations with the liquid's own stages between them, then the pass that factors the
+        system again where the last iteration met a stop."""
+        world = self.world
+        dx = None
+        for i in range(world.iterations):
+            dx = world.solve_liquid(i)
+            self._kernel_iteration(dx, h, reuse, 0)
+        self._kernel_iteration(dx, h, reuse, 1)
 
     @ti.func
     def _func_substep_begin_env(self, i_env, alpha, h, reuse):
         """Env i_env's stages before the liquid's lists: prediction, the articulation's step, broad
-        phase, W."""
+        phase; the system (W) is due at the first pass of the iterations (`_func_system_env`)."""
         self.world.func_predict_env(i_env, alpha)
         self._func_articulation_step_env(i_env, h, 1, 1, reuse)
         self.contacts.func_broad_phase_env(i_env)
-        self._func_inverse_masses_env(i_env, h, reuse)
+        self.a_extra[i_env] = 0
+        self.a_relock[i_env] = 1
+        self.pushed[i_env] = 0
 
     @ti.func
     def _func_substep_end_env(self, i_env, h, inv_h2):
@@ -491,10 +526,12 @@ class RobotInWorld:
         for i_env in range(self.num_envs):
             self._func_substep_begin_env(i_env, alpha, h, reuse)
             self.world.func_neighbours_env(i_env)
-            for _ in range(self.world.iterations):
-                self.world.func_liquid_env(i_env)
-                self.contacts.func_iterate_env(i_env, self.world.proxy.dx)
-                self._func_pending_env(i_env, h)
+            for it in range(self.world.iterations + 1):  # (the last pass only factors again where due)
+                self._func_system_env(i_env, h, reuse)
+                if it < self.world.iterations:
+                    self.world.func_liquid_env(i_env)
+                    self.contacts.func_iterate_env(i_env, self.world.proxy.dx)
+                    self._func_pending_env(i_env)
             self._func_substep_end_env(i_env, h, inv_h2)
 
     @ti.kernel

@@ -69,12 +69,12 @@ def test_proxy_grasp_lifts_by_friction(proxy_run):
     _report_contacts("proxy grasp", proxy_run, envs)
     assert m["lift_m"].min() > 0.25  # the palm rose 0.3 m; every mug came along
     assert m["particles_lost"].max() == 0
-    # median: the hold as it usually is; worst: a mug turned in the palm, not dropped or spun. The same
-    # code gives different medians on different x86 CPUs (the rounding decides which placements creep):
-    # 2.41 mm / 1.26 deg / 3.5 deg on one, 3.47 mm / 2.39 deg / 4.9 deg on an AMD Zen 3 (README, "Grasp")
-    assert np.median(m["slip_m"]) < 5e-3 and m["slip_m"].max() < 15e-3
-    assert np.median(m["rotation_in_palm_deg"]) < 4.0 and m["rotation_in_palm_deg"].max() < 12.0
-    assert np.median(m["tilt_deg"]) < 7.0 and m["tilt_deg"].max() < 15.0
+    # median: the hold as it usually is; worst: the placement that slips most (measured 2.08 / 3.84 mm,
+    # 0.67 / 1.86 deg, 1.2 / 2.2 deg: README, "The grasp"); the stops holding the thumb's post within
+    # the iterations (not clamped after them) keep each placement's slip steady and small
+    assert np.median(m["slip_m"]) < 3e-3 and m["slip_m"].max() < 6e-3
+    assert np.median(m["rotation_in_palm_deg"]) < 1.5 and m["rotation_in_palm_deg"].max() < 3.0
+    assert np.median(m["tilt_deg"]) < 2.5 and m["tilt_deg"].max() < 4.0
     assert not proxy_run.world.blown_up_envs().any()
     assert proxy_run.deepest[list(envs)].max() < 1e-3  # no sphere sank a millimetre into a mug (nothing projects)
     _assert_unclamped(proxy_run, envs)
@@ -92,7 +92,7 @@ def test_fluid_grasp_lifts_by_friction(fluid_run):
     _report_contacts("fluid grasp", fluid_run, envs)
     assert m["lift_m"].min() > 0.25
     assert m["particles_lost"].max() == 0
-    # the fluid carries no rattle: every offset holds alike (measured 0.22-0.23 mm, 0.1 deg, <= 1.1 deg)
+    # the fluid carries no rattle: every offset holds alike (measured 0.25-0.38 mm, <= 0.08 deg, <= 0.9 deg)
     assert m["slip_m"].max() < 1e-3
     assert m["rotation_in_palm_deg"].max() < 1.0
     assert m["tilt_deg"].max() < 3.0
