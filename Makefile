@@ -37,14 +37,14 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow and not render"
 
-# The main job on a small default, about 4 minutes on 2 cores: behaviour cloning from 16 scripted-expert
+# The main job on a small default, about 6 minutes on 2 cores with an empty kernel cache: behaviour cloning from 16 scripted-expert
 # episodes + one DAgger round, then 50 PPO iterations (the `quick` preset's 16 envs); it pours
 # (README). Leaves runs/ppo/quick/ with policy_best.pt, policy.pt, checkpoints, progress.csv,
 # TensorBoard logs and reward.png, and prints the commands that evaluate and render it.
 # `make train-pure` is the paper's method (pure PPO) on the same preset; the paper's scale is
 # `--preset paper` on a GPU; see README for the rest.
 train: $(STAMP)
-	@echo "[train] behaviour cloning (16 expert episodes, 1 DAgger round) + 50 PPO iterations, proxies, about 4 min on 2 cores (2 once the kernels are cached)"
+	@echo "[train] behaviour cloning (16 expert episodes, 1 DAgger round) + 50 PPO iterations, proxies, about 6 min on 2 cores with an empty kernel cache"
 	$(PY) train/ppo.py --preset quick --demos 16 --dagger-rounds 1 --ablation full --iterations 50 --seed 1 \
 	  --backend $(BACKEND) --run-dir runs/ppo/quick --overwrite
 
