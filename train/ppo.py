@@ -42,7 +42,7 @@ from train.runs import (  # noqa: E402
 
 EPISODE_KEYS = ("episode_return", "episode_length", "transfer_efficiency", "spilled_fraction", "align_success",
                 "grasp_success", "rmse_cup_acc", "max_cup_height", "success", "gate_lambda", "gate_mu", "gate_v",
-                "gate_rho", "blown", "fallen", "left", *CLAMP_COUNTS)
+                "gate_rho", "blown", "fallen", "left", *CLAMP_COUNTS, "palm_reanchors")
 """Per iteration, the mean over the episodes that ended (for flags: the rate; for the clamp counts: the
 episode's sum), in progress.csv and TensorBoard."""
 TRAIN_KEYS = {"kl": "train/approx_kl", "clip_fraction": "train/clip_fraction", "value_loss": "train/value_loss",
@@ -160,7 +160,7 @@ def render_video(run: Path, model, vec, cfg, iteration: int, args, say) -> None:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from dexpour_ti.task.config import ABLATIONS
+    from dexpour_ti.task.config import ABLATIONS, ACTION_MODES
 
     p = cli.parser(__doc__, liquid="proxy", seed=0)
     p.add_argument("--device", default="auto", choices=DEVICES,
@@ -179,9 +179,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--obs", default=None, choices=sorted(OBSERVATIONS),
                    help="paper: the paper's 104 values; bc: without the previous action, with the joint "
                         "targets and the elapsed time (default: bc with --demos, else paper)")
-    p.add_argument("--action-mode", default="joint", choices=("joint", "palm"),
+    p.add_argument("--action-mode", default="joint", choices=ACTION_MODES,
                    help="joint: relative targets for the 23 joints (the paper); palm: 6 palm pose deltas solved "
-                        "to the arm by IK + 16 finger targets (task space; not in the paper)")
+                        "to the arm by IK + 16 finger targets (task space; not in the paper); synergy: the 6 "
+                        "palm deltas + one grip coordinate along a grasp synergy (7 actions; not in the paper)")
     p.add_argument("--grasp-shaping", default="mu", choices=("mu", "lambda"),
                    help="the gate of the grasp's shaping terms (fingertip distances, link contacts): "
                         "mu, the paper's (all four fingers on the mug), or lambda (the hand near the mug: a "

@@ -22,6 +22,9 @@ class PinocchioRobot:
 
     model: pin.Model
     q_index: np.ndarray  # int [23]: pinocchio q index of constants.JOINT_NAMES[i]
+    data: pin.Data
+    """Work space of this module's functions, created once (createData costs 80 us, a solve's step 5 us);
+    each call overwrites what it reads."""
 
     def to_pin(self, q: np.ndarray) -> np.ndarray:
         """Our q (23,) [rad] -> Pinocchio's q vector."""
@@ -45,13 +48,13 @@ def pinocchio_robot() -> PinocchioRobot:
     """Load the composed URDF with Pinocchio (cached)."""
     model = pin.buildModelFromUrdf(str(assets.URDF_PATH))
     q_index = np.array([model.idx_qs[model.getJointId(n)] for n in constants.JOINT_NAMES])
-    return PinocchioRobot(model=model, q_index=q_index)
+    return PinocchioRobot(model=model, q_index=q_index, data=model.createData())
 
 
 def frame_pose(q: np.ndarray, link: str = constants.PALM_LINK) -> pin.SE3:
     """World pose of a link at configuration q (23,) [rad]."""
     robot = pinocchio_robot()
-    data = robot.model.createData()
+    data = robot.data
     pin.framesForwardKinematics(robot.model, data, robot.to_pin(q))
     return data.oMf[robot.frame_id(link)].copy()
 
@@ -71,7 +74,7 @@ def solve_pose(
     Returns (q, final 6D error norm [m, rad]); q stays within the joint limits.
     """
     robot = pinocchio_robot()
-    model, data = robot.model, robot.model.createData()
+    model, data = robot.model, robot.data
     dofs = np.arange(constants.NUM_ARM_DOF) if dofs is None else np.asarray(dofs)
     fid = robot.frame_id(link)
     q = np.clip(np.asarray(q0, float).copy(), constants.POSITION_LOWER, constants.POSITION_UPPER)

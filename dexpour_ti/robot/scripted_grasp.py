@@ -40,6 +40,19 @@ THUMB_SIDE = np.array([1.396, 1.163, 0.6, 0.0])
 HAND_CLOSED = np.array([0.0, 1.0, 1.0, 1.0] * 3 + [1.396, 1.163, 0.95, 0.0])
 
 
+def hand_synergy(grip: np.ndarray) -> np.ndarray:
+    """The 16 Allegro targets [rad] along a one-dimensional grasp synergy (an eigengrasp, Ciocarlie et al.
+    2007) through this module's three postures, (B,) -> (B, 16): grip 0 HAND_OPEN, 0.5 the thumb at the
+    mug's side (THUMB_SIDE), 1 HAND_CLOSED; linear in between."""
+    g = np.clip(np.asarray(grip, float), 0.0, 1.0)[:, None]
+    swing = np.clip(2.0 * g, 0.0, 1.0)
+    close = np.clip(2.0 * g - 1.0, 0.0, 1.0)
+    h = np.tile(HAND_OPEN, (g.shape[0], 1))
+    h[:, 12:] += (THUMB_SIDE - HAND_OPEN[12:]) * swing + (HAND_CLOSED[12:] - THUMB_SIDE) * close
+    h[:, :12] += (HAND_CLOSED[:12] - HAND_OPEN[:12]) * close
+    return h
+
+
 def smoothstep(s: float) -> float:
     """0 -> 1 with zero slope at both ends (no velocity jump that would jerk the held mug)."""
     s = float(np.clip(s, 0.0, 1.0))

@@ -142,6 +142,10 @@ class Randomisation:
     """Uniform noise on the home pose's joints [rad]."""
 
 
+ACTION_MODES = ("joint", "palm", "synergy")
+"""TaskConfig.action_mode's choices."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class TaskConfig:
     """The DexPour scene and MDP."""
@@ -168,13 +172,18 @@ class TaskConfig:
     """The paper's previous action. A clone that sees its own last action learns to repeat it (causal
     confusion, de Haan et al. 2019): behaviour-cloning runs leave it out."""
     action_mode: str = "joint"
-    """"joint": relative targets for the 23 joints (the paper); "palm": 6 palm pose deltas + 16 fingers."""
+    """"joint": relative targets for the 23 joints (the paper); "palm": 6 palm pose deltas + 16 fingers;
+    "synergy": 6 palm pose deltas + the change of one grip coordinate that moves the whole hand along a
+    grasp synergy (scripted_grasp.hand_synergy: open -> thumb to the side -> closed). Not in the paper."""
     arm_action_scale: float = 0.05
     """Largest change of an arm joint target per control step [rad] (action 1.0)."""
     hand_action_scale: float = 0.1
     """Largest change of a hand joint target per control step [rad]."""
     palm_action_scale: tuple[float, float] = (0.01, 0.05)
-    """Palm mode: largest translation [m] and rotation [rad] per control step."""
+    """Palm and synergy modes: largest translation [m] and rotation [rad] per control step."""
+    grip_action_scale: float = 0.05
+    """Synergy mode: largest change of the grip coordinate (0 open, 1 closed) per control step: open to
+    closed in 20 steps (0.33 s) at full action."""
     mug_nominal_xy: tuple[float, float] = constants.MUG_NOMINAL_POSITION[:2]
     """Mug standing on the floor in front of the robot [m]."""
     bowl_nominal_xy: tuple[float, float] = BOWL_NOMINAL_XY
@@ -211,8 +220,10 @@ class TaskConfig:
             raise ValueError(f"fill level must be in (0, 0.9] (a fraction of the mug's capacity), got {self.fill}")
         if not 1 <= self.num_spheres <= 32:
             raise ValueError(f"num_spheres must be in 1..32, got {self.num_spheres}")
-        if self.action_mode not in ("joint", "palm"):
-            raise ValueError(f"action_mode must be 'joint' or 'palm', got {self.action_mode!r}")
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
+        if not 0.0 < self.grip_action_scale <= 1.0:
+            raise ValueError(f"grip_action_scale must be in (0, 1], got {self.grip_action_scale}")
         unknown = set(self.weights) - set(TERM_NAMES)
         if unknown:
             raise ValueError(f"unknown reward terms {sorted(unknown)}; known: {TERM_NAMES}")

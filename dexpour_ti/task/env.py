@@ -22,12 +22,17 @@ from dexpour_ti.physics import scene
 from dexpour_ti.physics.config import Liquid, MugGeometry
 from dexpour_ti.robot import constants, ik
 from dexpour_ti.robot.pour_scene import build_scene, liquid_points
+from dexpour_ti.robot.scripted_grasp import hand_synergy
 from dexpour_ti.task import metrics, rewards
 from dexpour_ti.task.clamps import CLAMP_COUNTS
 from dexpour_ti.task.config import MOTION_TERMS, TERM_NAMES, TaskConfig
 
 D = constants.DOF
 NUM_HAND_DOF = D - constants.NUM_ARM_DOF
+PALM_IK_ITERS = 10
+"""Damped-least-squares iterations per control step that turn a palm target into arm targets."""
+PALM_REACH_TOL = 0.01
+"""A palm target whose IK error stays above this [m, rad] is out of the arm's reach."""
 
 
 #: The optional time observation is the elapsed time over this [s] (the default episode length), the
@@ -83,7 +88,7 @@ class DexPourVecEnv(VectorEnv):
         self.ctrl_dt = self.world.cfg.ctrl_dt
         self.max_steps = int(round(cfg.episode_seconds / self.ctrl_dt))
         # action space
-        self.action_dim = D if cfg.action_mode == "joint" else 6 + NUM_HAND_DOF
+        self.action_dim = {"joint": D, "palm": 6 + NUM_HAND_DOF, "synergy": 6 + 1}[cfg.action_mode]
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (self.action_dim,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (B, self.action_dim), np.float32)
         self.layout = obs_layout(self.action_dim, cfg.observe_time, cfg.observe_targets, cfg.observe_prev_action)
@@ -124,6 +129,8 @@ class DexPourVecEnv(VectorEnv):
         self.particle_count = np.zeros(B, np.int64)
         self.tracker = metrics.EpisodeTracker(B, list(TERM_NAMES))
         self._palm_targets: list[pin.SE3 | None] = [None] * B
+        self.grip = np.zeros(B)  # synergy mode: the grip coordinate, 0 open .. 1 closed
+        self.palm_reanchors = np.zeros(B, np.int64)  # over the episode: palm targets out of reach (see below)
         self._last = None
 
     # ------------------------------------------------------------------ curriculum
@@ -216,6 +223,8 @@ class DexPourVecEnv(VectorEnv):
         self.tracker.reset(env_ids)
         for i in env_ids:
             self._palm_targets[i] = None
+        self.grip[env_ids] = 0.0
+        self.palm_reanchors[env_ids] = 0
 
     # ------------------------------------------------------------------ stepping
     def _check_action(self, actions) -> np.ndarray:
@@ -232,18 +241,32 @@ class DexPourVecEnv(VectorEnv):
         if self.cfg.action_mode == "joint":
             self.targets = self.targets + a * self.joint_scale
         else:
-            dp_max, dr_max = self.cfg.palm_action_scale
-            for i in range(self.num_envs):
-                if self._palm_targets[i] is None:
-                    self._palm_targets[i] = ik.frame_pose(self.targets[i])
-                T = self._palm_targets[i]
-                T = pin.SE3(pin.exp3(a[i, 3:6] * dr_max) @ T.rotation, T.translation + a[i, :3] * dp_max)
-                self._palm_targets[i] = T
-                sol, _ = ik.solve_pose(self.targets[i], T, iters=10)
-                self.targets[i, : constants.NUM_ARM_DOF] = sol[: constants.NUM_ARM_DOF]
-            self.targets[:, constants.NUM_ARM_DOF :] += a[:, 6:] * self.cfg.hand_action_scale
+            self._move_palm_targets(a[:, :6])
+            if self.cfg.action_mode == "palm":
+                self.targets[:, constants.NUM_ARM_DOF :] += a[:, 6:] * self.cfg.hand_action_scale
+            else:
+                self.grip = np.clip(self.grip + a[:, 6] * self.cfg.grip_action_scale, 0.0, 1.0)
+                self.targets[:, constants.NUM_ARM_DOF :] = hand_synergy(self.grip)
         self.targets = np.clip(self.targets, constants.POSITION_LOWER, constants.POSITION_UPPER)
         self.robot.set_targets(self.targets)
+
+    def _move_palm_targets(self, a: np.ndarray) -> None:
+        """Palm and synergy modes: move each env's palm target pose by a (B, 6) (translation, rotation
+        vector, in units of palm_action_scale) and solve the arm's targets by IK. A target the arm cannot
+        reach (IK error above PALM_REACH_TOL) is replaced by the pose it reached, so that it does not run
+        away outside the workspace; counted in `palm_reanchors`."""
+        dp_max, dr_max = self.cfg.palm_action_scale
+        for i in range(self.num_envs):
+            if self._palm_targets[i] is None:
+                self._palm_targets[i] = ik.frame_pose(self.targets[i])
+            T = self._palm_targets[i]
+            T = pin.SE3(pin.exp3(a[i, 3:6] * dr_max) @ T.rotation, T.translation + a[i, :3] * dp_max)
+            sol, err = ik.solve_pose(self.targets[i], T, iters=PALM_IK_ITERS, tol=1e-4)
+            self.targets[i, : constants.NUM_ARM_DOF] = sol[: constants.NUM_ARM_DOF]
+            if err > PALM_REACH_TOL:
+                T = ik.frame_pose(sol)
+                self.palm_reanchors[i] += 1
+            self._palm_targets[i] = T
 
     def step(self, actions):
         a = self._check_action(actions)
@@ -296,6 +319,7 @@ class DexPourVecEnv(VectorEnv):
             final_info = self.tracker.episode_info(ids, success=success, fallen=self.fell_ever.copy(),
                                                    left=self.left_ever.copy(), blown=blown)
             final_info.update({k: v.copy() for k, v in self.ep_counts.items()})  # the episode's sums
+            final_info["palm_reanchors"] = self.palm_reanchors.copy()
             final_obs = np.zeros_like(obs)
             final_obs[ids] = obs[ids]
             info["final_obs"] = final_obs

@@ -10,6 +10,7 @@ import pytest
 from dexpour_ti.physics.config import Liquid
 from dexpour_ti.task.clamps import CLAMP_COUNTS
 from dexpour_ti.task.config import TaskConfig
+from dexpour_ti.task import rewards
 from dexpour_ti.task.env import DexPourVecEnv
 
 pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
@@ -275,6 +276,52 @@ def test_optional_observation_parts(palm_env):
     assert obs[0, e.layout["time"]][0] == pytest.approx(3 * e.ctrl_dt / TIME_OBS_SCALE_S)
     np.testing.assert_allclose(obs[0, e.layout["joint_targets"]], e.targets[0], atol=1e-6)
 
+
+
+def test_hand_synergy_passes_through_the_grasp_postures():
+    from dexpour_ti.robot.scripted_grasp import HAND_CLOSED, HAND_OPEN, THUMB_SIDE, hand_synergy
+
+    h = hand_synergy(np.array([0.0, 0.5, 1.0, 0.75, 2.0]))
+    np.testing.assert_allclose(h[0], HAND_OPEN)
+    np.testing.assert_allclose(h[1], np.concatenate([HAND_OPEN[:12], THUMB_SIDE]))
+    np.testing.assert_allclose(h[2], HAND_CLOSED)
+    np.testing.assert_allclose(h[3], 0.5 * (h[1] + h[2]))
+    np.testing.assert_allclose(h[4], HAND_CLOSED)  # clipped to the closed posture
+
+
+def test_synergy_mode_can_grasp_and_lift_the_mug():
+    """The 7 synergy actions can express the task's grasp: the scripted grasp's palm path and a grip
+    ramp, given as actions, fire mu (all four fingers on the mug) and lift the mug by friction alone;
+    a palm target pushed out of the arm's reach is brought back to the reached pose and counted."""
+    from dexpour_ti.robot import ik
+    from dexpour_ti.robot.scripted_grasp import ScriptedGrasp
+
+    e = DexPourVecEnv(TaskConfig(num_envs=1, num_spheres=1, curriculum=None, action_mode="synergy", seed=3,
+                                 episode_seconds=10.0))
+    assert e.single_action_space.shape == (7,)
+    e.reset(seed=3)
+    plan = ScriptedGrasp(e.last_state().mug_pos[0].copy(), lift_height=0.3)
+    dp, gs = e.cfg.palm_action_scale[0], e.cfg.grip_action_scale
+    mu, lifted = 0, 0.0
+    for k in range(270):  # 4.5 s: grasp, lift over [3.2, 4.5]
+        t = (k + 1) * e.ctrl_dt
+        a = np.zeros((1, 7))
+        if e._palm_targets[0] is not None:
+            a[0, :3] = np.clip((plan.palm_target(t) - e._palm_targets[0].translation) / dp, -1.0, 1.0)
+        grip = 0.5 * np.clip((t - 1.0) / 0.5, 0.0, 1.0) + 0.5 * np.clip((t - 2.0) / 0.7, 0.0, 1.0)
+        a[0, 6] = np.clip((grip - e.grip[0]) / gs, -1.0, 1.0)
+        info = e.step(a)[4]
+        mu += int(info["gates"]["mu"][0])
+        lifted = max(lifted, float(rewards.cup_height(e.last_state())[0]))
+    assert mu > 60 and lifted > 0.2
+    assert e.palm_reanchors[0] == 0
+    up = np.zeros((1, 7))
+    up[0, 2] = 1.0
+    for _ in range(150):  # 1.5 m up: beyond the arm's reach
+        e.step(up)
+    reached = ik.frame_pose(e.targets[0]).translation
+    assert e.palm_reanchors[0] > 0
+    assert np.linalg.norm(e._palm_targets[0].translation - reached) < 0.02
 
 
 def _host_reads_of_a_step(env, action) -> list[tuple[int, ...]]:
