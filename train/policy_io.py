@@ -17,7 +17,7 @@ from torch import nn
 #: TaskConfig fields that shape a policy's observation and action spaces; stored with it, applied by
 #: whoever runs it (eval, rendering), with the episode length it was trained for.
 SPACE_KEYS = ("action_mode", "observe_time", "observe_targets", "observe_prev_action", "arm_action_scale",
-              "hand_action_scale", "palm_action_scale", "grip_action_scale")
+              "hand_action_scale", "palm_action_scale")
 FORMAT = "dexpour-ti-policy"
 VERSION = 1
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dexpour_ti.physics.config import MugGeometry
+
 ARM_JOINT_NAMES: tuple[str, ...] = tuple(f"panda_joint{i}" for i in range(1, 8))
 #: Allegro joints per finger, base (abduction) to tip. Finger order: index, middle, ring, thumb.
 FINGER_NAMES: tuple[str, ...] = ("index", "middle", "ring", "thumb")
@@ -72,13 +74,12 @@ JOINT_DAMPING = np.array([0.003] * 7 + [0.0] * 16)
 
 # --- Scene the home pose is made for (the paper, Sec. IV-A) ----------------------------------
 #: The robot base (panda_link0) stands on the floor at the world origin, x pointing forward.
-MUG_OUTER_DIAMETER = 0.084
-MUG_HEIGHT = 0.18
+#: The mug's outer size [m], from its one definition (physics.config.MugGeometry; the bowl's is
+#: BowlGeometry there).
+MUG_OUTER_DIAMETER = 2.0 * MugGeometry().outer_radius
+MUG_HEIGHT = MugGeometry().height
 #: Nominal mug position: standing on the floor in front of the robot [m] (bottom centre).
 MUG_NOMINAL_POSITION = (0.55, 0.0, 0.0)
-BOWL_DIAMETER = 0.20
-BOWL_HEIGHT = 0.10
-BOWL_STAND_HEIGHT = 0.40
 
 #: Palm orientation for a side grasp of the standing mug (columns = palm_link x, y, z in world):
 #: inner face (+x) towards the mug (+x), index finger side (+y) up, fingers (+z) pointing to -y.

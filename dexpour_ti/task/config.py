@@ -70,8 +70,8 @@ class Gates:
     pour_above_rim: float = 0.18
     """The pour target lies this far above the bowl's rim centre [m]: where the opening of an upright mug
     stands when its bottom is level with the rim (the mug's height), so rho fires as the mug reaches the
-    pour pose over the bowl, before it tilts (measured to the rim centre itself, rho fired only with the
-    mug tipped far past the 45 deg where r_tilt peaks, and r_tilt was never earned)."""
+    pour pose over the bowl, before it tilts (measured to the rim centre itself, rho fires only with the
+    mug tipped far past the 45 deg where r_tilt peaks, and r_tilt is never earned)."""
     grasp_shaping: str = "mu"
     """Which gate switches on the grasp's shaping terms (r_finger_cup_dist, r_contact):
     "mu", the paper's Eq. 7 (with r_grasp, once four fingers touch: nothing rewards the fingers'
@@ -173,23 +173,20 @@ class TaskConfig:
     confusion, de Haan et al. 2019): behaviour-cloning runs leave it out."""
     action_mode: str = "joint"
     """"joint": relative targets for the 23 joints (the paper); "palm": 6 palm pose deltas + 16 fingers;
-    "synergy": 6 palm pose deltas + the change of one grip coordinate that moves the whole hand along a
-    grasp synergy (scripted_grasp.hand_synergy: open -> thumb to the side -> closed). Not in the paper."""
+    "synergy": 6 palm pose deltas + one grip coordinate that sets the whole hand's targets along a grasp
+    synergy (scripted_grasp.hand_synergy: open -> thumb to the side -> closed). Not in the paper."""
     arm_action_scale: float = 0.05
     """Largest change of an arm joint target per control step [rad] (action 1.0)."""
     hand_action_scale: float = 0.1
     """Largest change of a hand joint target per control step [rad]."""
     palm_action_scale: tuple[float, float] = (0.01, 0.05)
     """Palm and synergy modes: largest translation [m] and rotation [rad] per control step."""
-    grip_action_scale: float = 0.05
-    """Synergy mode: largest change of the grip coordinate (0 open, 1 closed) per control step: open to
-    closed in 20 steps (0.33 s) at full action."""
     mug_nominal_xy: tuple[float, float] = constants.MUG_NOMINAL_POSITION[:2]
     """Mug standing on the floor in front of the robot [m]."""
     bowl_nominal_xy: tuple[float, float] = BOWL_NOMINAL_XY
     """Bowl stand's foot centre [m]: beside the mug on the fingertips' side, clear of the approach. The
     pour turns the hand about its palm normal, so the fingers end up under the mug and carry it (a
-    pour towards +x, tried first, put the palm above the mug and the mug fell out of the hand)."""
+    pour towards +x puts the palm above the mug, and the mug falls out of the hand)."""
     randomisation: Randomisation = field(default_factory=Randomisation)
     gates: Gates = field(default_factory=Gates)
     shape: RewardShape = field(default_factory=RewardShape)
@@ -206,8 +203,7 @@ class TaskConfig:
     end_on_failure: bool = False
     """End (terminate) the episode when the mug lies on the floor or leaves the workspace. Off by default:
     until the hand reaches the pre-grasp distance the paper's rewards are all penalties, so an early end is
-    a way out of them, and pure PPO learned just that (the `cpu` preset: mean episode length 150 -> 20
-    steps in 130 iterations, knocking the mug over). Off, a failed episode runs to its time limit paying
+    a way out of them, and pure PPO learns just that (knocking the mug over within 20 steps). Off, a failed episode runs to its time limit paying
     the penalties; `final_info` still says whether the mug fell or left."""
     seed: int = 0
 
@@ -222,8 +218,6 @@ class TaskConfig:
             raise ValueError(f"num_spheres must be in 1..32, got {self.num_spheres}")
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
-        if not 0.0 < self.grip_action_scale <= 1.0:
-            raise ValueError(f"grip_action_scale must be in (0, 1], got {self.grip_action_scale}")
         unknown = set(self.weights) - set(TERM_NAMES)
         if unknown:
             raise ValueError(f"unknown reward terms {sorted(unknown)}; known: {TERM_NAMES}")

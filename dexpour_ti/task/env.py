@@ -245,7 +245,7 @@ class DexPourVecEnv(VectorEnv):
             if self.cfg.action_mode == "palm":
                 self.targets[:, constants.NUM_ARM_DOF :] += a[:, 6:] * self.cfg.hand_action_scale
             else:
-                self.grip = np.clip(self.grip + a[:, 6] * self.cfg.grip_action_scale, 0.0, 1.0)
+                self.grip = 0.5 * (a[:, 6] + 1.0)  # absolute: the mean action is the posture explored about
                 self.targets[:, constants.NUM_ARM_DOF :] = hand_synergy(self.grip)
         self.targets = np.clip(self.targets, constants.POSITION_LOWER, constants.POSITION_UPPER)
         self.robot.set_targets(self.targets)

@@ -301,7 +301,7 @@ def test_synergy_mode_can_grasp_and_lift_the_mug():
     assert e.single_action_space.shape == (7,)
     e.reset(seed=3)
     plan = ScriptedGrasp(e.last_state().mug_pos[0].copy(), lift_height=0.3)
-    dp, gs = e.cfg.palm_action_scale[0], e.cfg.grip_action_scale
+    dp = e.cfg.palm_action_scale[0]
     mu, lifted = 0, 0.0
     for k in range(270):  # 4.5 s: grasp, lift over [3.2, 4.5]
         t = (k + 1) * e.ctrl_dt
@@ -309,14 +309,14 @@ def test_synergy_mode_can_grasp_and_lift_the_mug():
         if e._palm_targets[0] is not None:
             a[0, :3] = np.clip((plan.palm_target(t) - e._palm_targets[0].translation) / dp, -1.0, 1.0)
         grip = 0.5 * np.clip((t - 1.0) / 0.5, 0.0, 1.0) + 0.5 * np.clip((t - 2.0) / 0.7, 0.0, 1.0)
-        a[0, 6] = np.clip((grip - e.grip[0]) / gs, -1.0, 1.0)
+        a[0, 6] = 2.0 * grip - 1.0
         info = e.step(a)[4]
         mu += int(info["gates"]["mu"][0])
         lifted = max(lifted, float(rewards.cup_height(e.last_state())[0]))
     assert mu > 60 and lifted > 0.2
     assert e.palm_reanchors[0] == 0
     up = np.zeros((1, 7))
-    up[0, 2] = 1.0
+    up[0, 2], up[0, 6] = 1.0, 1.0
     for _ in range(150):  # 1.5 m up: beyond the arm's reach
         e.step(up)
     reached = ik.frame_pose(e.targets[0]).translation
