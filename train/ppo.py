@@ -78,6 +78,18 @@ def build_task_config(args, p: TrainPreset):
     return ablation(args.ablation, base)
 
 
+def resolve_preset(args: argparse.Namespace) -> TrainPreset:
+    """The preset `--preset` names, with the command line's overrides of its size and exploration."""
+    p = get_preset(args.preset)
+    if args.iterations:
+        p = replace(p, iterations=args.iterations)
+    if args.checkpoint_every:
+        p = replace(p, checkpoint_every=args.checkpoint_every)
+    if args.log_std_init is not None:
+        p = replace(p, ppo=replace(p.ppo, log_std_init=args.log_std_init))
+    return p
+
+
 def make_model(env, p: TrainPreset, seed: int, device: str = "cpu"):
     """SB3 PPO on the task's adapter with Table I's settings (torch on `device`), and its VecNormalize."""
     from stable_baselines3 import PPO
@@ -200,6 +212,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                         "all end together (default: on for pure PPO, off with --demos: the clone reads the time)")
     p.add_argument("--max-minutes", type=cli.positive_float, default=None, help="stop (and save) after this much wall time")
     p.add_argument("--checkpoint-every", type=cli.positive_int, default=None)
+    p.add_argument("--log-std-init", type=float, default=None,
+                   help="initial log std of the exploration noise, in action units (default: the preset's, 0: "
+                        "std 1, SB3's default)")
     p.add_argument("--video-every", type=cli.nonnegative_int, default=0,
                    help="every N iterations, render an episode of the current policy to RUN/videos/ (0: never)")
     p.add_argument("--run-dir", default=None, help="default runs/ppo/<preset>-<ablation>-<time>")
@@ -240,11 +255,7 @@ def train(args: argparse.Namespace) -> int:
     from dexpour_ti.task.env import DexPourVecEnv
 
     t_start = time.time()
-    p = get_preset(args.preset)
-    if args.iterations:
-        p = replace(p, iterations=args.iterations)
-    if args.checkpoint_every:
-        p = replace(p, checkpoint_every=args.checkpoint_every)
+    p = resolve_preset(args)
     if args.demos < 0:
         raise ValueError("--demos must be >= 0")
     cfg = build_task_config(args, p)

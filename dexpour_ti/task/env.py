@@ -287,8 +287,7 @@ class DexPourVecEnv(VectorEnv):
         blown |= bad_obs
         obs[blown] = self._obs_last[blown]  # its last finite observation: the value bootstraps from there
         mug_xy = np.linalg.norm(st.mug_pos[:, :2], axis=1)
-        fallen = ((rewards.cup_height(st) < metrics.FALLEN_HEIGHT)
-                  & (st.mug_axis[:, 2] < np.cos(np.radians(metrics.UPRIGHT_TILT_DEG))))
+        fallen = rewards.fallen(st)
         left = mug_xy > self.cfg.workspace_radius
         self.fell_ever |= fallen
         self.left_ever |= left

@@ -13,7 +13,7 @@ LIFTED_HEIGHT = 0.02
 #: A mug tilted more than this from vertical [deg] is not held upright (grasp success needs upright) and,
 #: with its lowest point within FALLEN_HEIGHT of the floor, has fallen (rewards.UPRIGHT_TILT_DEG).
 UPRIGHT_TILT_DEG = rewards.UPRIGHT_TILT_DEG
-FALLEN_HEIGHT = 0.05
+FALLEN_HEIGHT = rewards.FALLEN_HEIGHT
 
 
 class EpisodeTracker:

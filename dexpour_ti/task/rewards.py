@@ -65,6 +65,8 @@ pulls the palm to the mug's axis, into the mug, and before the grasp that pushes
 UPRIGHT_TILT_DEG = 60.0
 """[deg] A mug tilted further from vertical is not upright (metrics: grasp success, fallen; the lambda
 grasp shaping)."""
+FALLEN_HEIGHT = 0.05
+"""[m] A mug not upright whose lowest point is within this of the floor has fallen: it lies there."""
 
 
 def tilt_rad(s: RewardState) -> np.ndarray:
@@ -84,6 +86,11 @@ def lowest_point_height(mug_pos: np.ndarray, mug_axis: np.ndarray, radius: float
     az = np.clip(mug_axis[:, 2], -1.0, 1.0)
     drop = radius * np.sqrt(1.0 - az * az)
     return mug_pos[:, 2] + np.minimum(0.0, height * az) - drop
+
+
+def fallen(s: RewardState) -> np.ndarray:
+    """(B,) bool: the mug lies on the floor (on its side or upside down), not held."""
+    return (cup_height(s) < FALLEN_HEIGHT) & (s.mug_axis[:, 2] < np.cos(np.radians(UPRIGHT_TILT_DEG)))
 
 
 def fingertip_wall_gap(s: RewardState) -> np.ndarray:
@@ -177,9 +184,11 @@ TERMS = {name: globals()[name] for name in TERM_NAMES}
 
 
 def gates(s: RewardState, c: TaskConfig) -> dict[str, np.ndarray]:
-    """The binary triggers of Eq. (3)-(6), each (B,) bool; each implies the ones before it."""
+    """The binary triggers of Eq. (3)-(6), each (B,) bool; each implies the ones before it. A mug lying on
+    the floor (`fallen`) is not grasped, however many fingers touch it: else four fingers on a mug
+    knocked over earn the grasp's rewards."""
     lam = dist_hand_cup(s) < c.gates.d_approach
-    mu = lam & (s.finger_touch.sum(axis=1) >= c.gates.c_finger)
+    mu = lam & (s.finger_touch.sum(axis=1) >= c.gates.c_finger) & ~fallen(s)
     v = mu & (cup_height(s) >= c.gates.h_lift)
     rho = v & (dist_cup_target(s) < c.gates.d_pour)
     return {"lambda": lam, "mu": mu, "v": v, "rho": rho}

@@ -72,7 +72,7 @@ def test_transport_and_pour_terms():
 def test_lift_height_is_how_far_the_mug_was_raised():
     """The lift height is the mug's lowest point above the floor: a mug resting on the floor upside down
     (its bottom 0.18 m up) or lying on its side has been raised by nothing, so neither passes the lift
-    gate nor earns r_lift, held or not; a tilted mug in the air is as high as its lowest rim point."""
+    gate nor earns r_lift, touched by four fingers or not; a tilted mug in the air is as high as its lowest rim point."""
     hold = dict(finger_touch=np.array([[True] * 4]))
     upside_down = state(mug_pos=np.array([[0.55, 0.0, H]]), mug_axis=np.array([[0.0, 0.0, -1.0]]),
                         palm=np.array([[0.50, 0.0, 0.09]]), **hold)
@@ -81,7 +81,7 @@ def test_lift_height_is_how_far_the_mug_was_raised():
     for s in (upside_down, lying):
         assert rewards.cup_height(s)[0] == pytest.approx(0.0, abs=1e-12)
         g = rewards.gates(s, CFG)
-        assert g["mu"][0] and not g["v"][0]  # held, not lifted
+        assert g["lambda"][0] and not g["mu"][0] and not g["v"][0]  # touched, but lying there: not grasped
         assert rewards.r_lift(s, CFG)[0] == pytest.approx(0.0, abs=1e-12)
     a = math.radians(30.0)
     tilted = state(mug_pos=np.array([[0.55, 0.0, 0.3]]), mug_axis=np.array([[math.sin(a), 0.0, math.cos(a)]]))
@@ -123,6 +123,23 @@ def test_gates_fire_in_order():
                  finger_touch=np.array([[True] * 4]))
     g = rewards.gates(held, CFG)
     assert g["lambda"][0] and g["mu"][0] and g["v"][0] and g["rho"][0]
+
+
+def test_a_mug_lying_on_the_floor_is_not_grasped():
+    """Four fingers on a mug knocked over (on its side, or upside down) do not fire mu; the same touch on
+    the upright mug, or on a mug tilted 90 deg in the air (a pour), does."""
+    four = np.array([[True] * 4])
+    side = np.array([[1.0, 0.0, 0.0]])
+    lying = state(mug_pos=np.array([[0.55, 0.0, R]]), mug_axis=side, finger_touch=four, palm=np.array([[0.63, 0.0, 0.11]]))
+    upside_down = state(mug_pos=np.array([[0.55, 0.0, 0.18]]), mug_axis=np.array([[0.0, 0.0, -1.0]]),
+                        finger_touch=four, palm=np.array([[0.50, 0.0, 0.09]]))
+    assert rewards.fallen(lying)[0] and rewards.fallen(upside_down)[0]
+    assert not rewards.gates(lying, CFG)["mu"][0] and not rewards.gates(upside_down, CFG)["mu"][0]
+    assert rewards.gates(lying, CFG)["lambda"][0]
+    assert rewards.gates(state(finger_touch=four), CFG)["mu"][0]
+    tipped = state(palm=np.array([[0.88, 0.0, 0.25]]), mug_pos=np.array([[0.81, 0.0, 0.20]]), mug_axis=side,
+                   finger_touch=four)
+    assert not rewards.fallen(tipped)[0] and rewards.gates(tipped, CFG)["mu"][0]
 
 
 def test_total_is_the_gated_weighted_sum():

@@ -171,6 +171,12 @@ def test_device_choice():
         assert e.value.code == 2
 
 
+def test_command_line_overrides_of_the_preset():
+    p = ppo.resolve_preset(ppo.parse_args(["--preset", "cpu", "--iterations", "7", "--log-std-init", "-0.7"]))
+    assert (p.iterations, p.ppo.log_std_init, p.ppo.gamma) == (7, -0.7, preset("cpu").ppo.gamma)
+    assert ppo.resolve_preset(ppo.parse_args(["--preset", "cpu"])) == preset("cpu")
+
+
 def test_stage_for():
     cur = preset("cpu").curriculum()
     a, b, c = preset("cpu").stage_until
