@@ -29,7 +29,9 @@ from dexpour_ti.task.clamps import CLAMP_COUNTS  # noqa: E402
 from train.device import DEVICES, device_or_usage_error  # noqa: E402
 
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc",
-           "episode_length", *CLAMP_COUNTS)
+           "episode_length", "max_cup_height", "gate_lambda", "gate_mu", "gate_v", "gate_rho", "fallen", *CLAMP_COUNTS)
+"""Per episode in the JSON's `per_episode`, and their means (a flag's mean: its rate). The gates: whether
+each fired at some step of the episode. Every reward term's episode sum is in `per_episode` too."""
 
 
 def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int, seed: int,
@@ -38,7 +40,7 @@ def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int
     """Run `episodes` episodes (num_envs at a time, each env one episode per round) and gather metrics.
     `policy` is expert or random, or ignored when `checkpoint` (a policy file) is given."""
     from dexpour_ti.physics.config import Liquid
-    from dexpour_ti.task.config import TaskConfig
+    from dexpour_ti.task.config import TERM_NAMES, TaskConfig
     from dexpour_ti.task.env import DexPourVecEnv
     from dexpour_ti.task.expert import ScriptedExpert
 
@@ -68,6 +70,8 @@ def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int
     rng = np.random.default_rng(seed)
     per_episode: dict[str, list] = {k: [] for k in METRICS}
     per_episode["seed"] = []
+    sums = [f"sum_{t}" for t in TERM_NAMES]
+    per_episode.update({k: [] for k in sums})
     t0 = time.time()
     rounds = (episodes + num_envs - 1) // num_envs
     for r in range(rounds):
@@ -89,7 +93,7 @@ def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int
             done |= term | trunc
         for i in range(num_envs):
             if len(per_episode["seed"]) < episodes:
-                for k in METRICS:
+                for k in (*METRICS, *sums):
                     per_episode[k].append(final[i][k])
                 per_episode["seed"].append(seeds[i])
         if progress:

@@ -215,6 +215,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--log-std-init", type=float, default=None,
                    help="initial log std of the exploration noise, in action units (default: the preset's, 0: "
                         "std 1, SB3's default)")
+    p.add_argument("--grip-log-std-init", type=float, default=None,
+                   help="synergy mode: the grip action's own initial log std (its value sets the hand's posture, "
+                        "so a smaller noise than the palm's keeps the hand from flailing)")
     p.add_argument("--video-every", type=cli.nonnegative_int, default=0,
                    help="every N iterations, render an episode of the current policy to RUN/videos/ (0: never)")
     p.add_argument("--run-dir", default=None, help="default runs/ppo/<preset>-<ablation>-<time>")
@@ -225,6 +228,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     a = cli.parse(p, argv)
     if a.curriculum_rate > 1.0:
         p.error(f"--curriculum-rate is a fraction in (0, 1], got {a.curriculum_rate}")
+    if a.grip_log_std_init is not None and a.action_mode != "synergy":
+        p.error("--grip-log-std-init is for --action-mode synergy (its last action is the grip)")
     if a.demos > 0 and a.action_mode != "joint":
         p.error("--demos clones the scripted expert, whose actions are joint targets: use --action-mode joint")
     if a.obs is None:
@@ -289,6 +294,11 @@ def train(args: argparse.Namespace) -> int:
         say(f"[ppo] resuming {run} at iteration {iteration} ({model.num_timesteps} timesteps) from {ck.name}")
     else:
         model, vec, sched = make_model(env, p, args.seed, device)
+        if args.grip_log_std_init is not None:
+            import torch
+
+            with torch.no_grad():
+                model.policy.log_std[-1] = args.grip_log_std_init  # the grip is synergy mode's last action
         iteration, wall0, rows = 0, 0.0, []
         config = {"preset": p.name, "args": vars(args), "train_preset": p.to_dict(), "task": task_config_dict(cfg),
                   "curriculum": [asdict(s) for s in cfg.curriculum] if cfg.curriculum else None,

@@ -38,6 +38,8 @@ def test_random_policy_json(tmp_path):
     assert out["episodes"] == 3 and len(out["per_episode"]["transfer_efficiency"]) == 3
     assert out["mean_episode_steps"] == 6  # 0.1 s at 60 Hz: each episode hit the time limit
     assert out["transfer_efficiency"] == 0.0  # random flailing pours nothing in 0.1 s
+    assert out["gate_mu"] == 0.0 and out["gate_v"] == 0.0 and out["fallen"] == 0.0  # nor grasps, lifts, topples
+    assert len(out["per_episode"]["sum_p_hand_cup_dist"]) == 3 and max(out["per_episode"]["sum_p_hand_cup_dist"]) < 0
     json.dumps(out)  # serialisable
 
 

@@ -24,19 +24,28 @@ def expert_env():
                          autoreset=False)
 
 
-def _expert_episode(env, seed: int):
-    """One scripted episode: its final_info and the step at which each gate first fired."""
+def _expert_episodes(env, seed: int) -> list[tuple[dict, dict]]:
+    """One scripted episode per env (seeds seed, seed + 1, ...): each one's final_info and the step at
+    which each gate first fired."""
     expert = ScriptedExpert(env)
-    env.reset(seed=seed)
-    first = {}
+    env.reset(seed=[seed + i for i in range(env.num_envs)])
+    first: list[dict] = [{} for _ in range(env.num_envs)]
+    final: dict[int, dict] = {}
     for k in range(env.max_steps):
         _, _, term, trunc, info = env.step(expert.act())
-        for g, v in info["gates"].items():
-            if v[0] and g not in first:
-                first[g] = k
-        if term[0] or trunc[0]:
-            return {k2: np.asarray(v)[0].item() for k2, v in info["final_info"].items()}, first
-    raise AssertionError("the episode did not end")
+        for i in range(env.num_envs):
+            for g, v in info["gates"].items():
+                if v[i] and g not in first[i] and i not in final:
+                    first[i][g] = k
+        for i in np.flatnonzero(term | trunc):
+            final.setdefault(int(i), {k2: np.asarray(v)[i].item() for k2, v in info["final_info"].items()})
+        if len(final) == env.num_envs:
+            return [(final[i], first[i]) for i in range(env.num_envs)]
+    raise AssertionError("an episode did not end")
+
+
+def _expert_episode(env, seed: int) -> tuple[dict, dict]:
+    return _expert_episodes(env, seed)[0]
 
 
 @pytest.fixture(scope="module")
@@ -58,15 +67,16 @@ def test_expert_pours_proxies_into_the_bowl(episode):
 
 
 def test_expert_pours_fluid_into_the_bowl():
-    env = DexPourVecEnv(TaskConfig(num_envs=1, liquid=Liquid.FLUID, fill=0.7, curriculum=None, seed=5),
+    """Two envs (seeds 5 and 6): the size viz's fluid test builds, so the kernels compile once."""
+    env = DexPourVecEnv(TaskConfig(num_envs=2, liquid=Liquid.FLUID, fill=0.7, curriculum=None, seed=5),
                         autoreset=False)
-    fi, first = _expert_episode(env, 5)
-    print({k: round(v, 3) for k, v in fi.items() if not k.startswith("sum_")})
-    assert fi["success"] and not fi["fallen"] and not fi["blown"]
-    assert fi["transfer_efficiency"] >= 0.9 and fi["grasp_success"]
-    assert first["lambda"] < first["mu"] < first["v"] < first["rho"]
-    assert fi["depenetration_caps"] == 0 and fi["neighbour_overflow"] == 0 and fi["speed_capped_particles"] == 0
-    assert fi["pbf_capped_corrections"] == 0
+    for fi, first in _expert_episodes(env, 5):
+        print({k: round(v, 3) for k, v in fi.items() if not k.startswith("sum_")})
+        assert fi["success"] and not fi["fallen"] and not fi["blown"]
+        assert fi["transfer_efficiency"] >= 0.9 and fi["grasp_success"]
+        assert first["lambda"] < first["mu"] < first["v"] < first["rho"]
+        assert fi["depenetration_caps"] == 0 and fi["neighbour_overflow"] == 0 and fi["speed_capped_particles"] == 0
+        assert fi["pbf_capped_corrections"] == 0
 
 
 def test_every_stage_contributes(episode):

@@ -175,6 +175,9 @@ def test_command_line_overrides_of_the_preset():
     p = ppo.resolve_preset(ppo.parse_args(["--preset", "cpu", "--iterations", "7", "--log-std-init", "-0.7"]))
     assert (p.iterations, p.ppo.log_std_init, p.ppo.gamma) == (7, -0.7, preset("cpu").ppo.gamma)
     assert ppo.resolve_preset(ppo.parse_args(["--preset", "cpu"])) == preset("cpu")
+    with pytest.raises(SystemExit):  # the grip's own noise needs the synergy mode's grip
+        ppo.parse_args(["--grip-log-std-init", "-1"])
+    assert ppo.parse_args(["--action-mode", "synergy", "--grip-log-std-init", "-1"]).grip_log_std_init == -1.0
 
 
 def test_stage_for():
