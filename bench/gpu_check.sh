@@ -18,7 +18,7 @@ PY=${PY:-python}
 SMALL=${SMALL:-0}
 TESTS=${TESTS:-tests/physics tests/robot/test_dynamics.py tests/robot/test_kinematics.py tests/task/test_env.py tests/task/test_rewards.py}
 if [ "$SMALL" = 1 ]; then
-  R32="--num-envs 2 --particles 2 --seconds 0.05"; RF="--num-envs 1 --particles 70 --seconds 0.05"
+  R32="--num-envs 1 --particles 1 --seconds 0.05"; RF="--num-envs 1 --particles 70 --seconds 0.05"
   TC="--num-envs 2 --iterations 1 --configs proxy_32"
 else
   R32="--num-envs 2048 --particles 32 --seconds 0.5"; RF="--num-envs 1024 --particles 585 --seconds 0.25"

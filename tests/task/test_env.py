@@ -76,13 +76,13 @@ def test_make_vec_builds_one_batched_env():
     import dexpour_ti.task  # noqa: F401  (registers DexPour-v0)
 
     assert gym.spec("DexPour-v0").max_episode_steps == round(TaskConfig().episode_seconds * 60)
-    venv = gym.make_vec("DexPour-v0", num_envs=3, max_episode_steps=5, fill=0.5, seed=1)
-    assert isinstance(venv, DexPourVecEnv) and venv.num_envs == 3 and venv.world.num_envs == 3
+    venv = gym.make_vec("DexPour-v0", num_envs=2, max_episode_steps=5, fill=0.5, seed=1)  # the fixture's size: compiled once
+    assert isinstance(venv, DexPourVecEnv) and venv.num_envs == 2 and venv.world.num_envs == 2
     assert venv.max_steps == 5 and venv.cfg.fill == 0.5
     obs, _ = venv.reset(seed=0)
-    assert obs.shape == (3, 104)
+    assert obs.shape == (2, 104)
     for _ in range(5):
-        obs, rew, term, trunc, info = venv.step(np.zeros((3, 23)))
+        obs, rew, term, trunc, info = venv.step(np.zeros((2, 23)))
     assert trunc.all() and np.isfinite(obs).all()
 
 
