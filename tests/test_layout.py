@@ -98,3 +98,13 @@ def test_no_private_names_across_modules():
                 if isinstance(node, ast.ImportFrom) and node.module and _top(node.module) in FOLDERS:
                     private = [a.name for a in node.names if a.name.startswith("_") and a.name != "__version__"]
                     assert not private, f"{f.relative_to(REPO)} imports {private} from {node.module}"
+
+
+def test_every_folder_with_python_is_checked():
+    """Every top-level folder that holds Python (outside the virtualenv, build and run outputs) is one of
+    FOLDERS or the tests, so a new folder cannot escape the import rules above."""
+    skip = {"runs", "build", "dist"}
+    found = {d.name for d in REPO.iterdir()
+             if d.is_dir() and not d.name.startswith(".") and d.name not in skip and not d.name.endswith(".egg-info")
+             and any(d.rglob("*.py"))}
+    assert found <= set(FOLDERS) | {"tests"}, sorted(found - set(FOLDERS) - {"tests"})
