@@ -29,13 +29,18 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# The tests run in $(TEST_WORKERS) processes (pytest-xdist), each taking whole test files: compiling
+# kernels, most of a cold suite, runs on one core per process. TEST_WORKERS=0 runs them in this process.
+TEST_WORKERS ?= 2
+PYTEST := $(PY) -m pytest -q $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile)
+
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PYTEST)
 
 # The inner loop: the suite without the tests marked slow (whole episodes, training runs, the grasp,
 # robustness and fluid scenes) or render (GGUI).
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -m "not slow and not render"
+	$(PYTEST) -m "not slow and not render"
 
 # The main job on a small default, about 6 minutes on 2 cores with an empty kernel cache: behaviour cloning from 16 scripted-expert
 # episodes + one DAgger round, then 50 PPO iterations (the `quick` preset's 16 envs); it pours

@@ -10,6 +10,7 @@ import sys
 BACKENDS: tuple[str, ...] = ("taichi-cpu", "taichi-cuda")
 
 _current: str | None = None
+_options: dict = {}  # the options of the running init, for restart()
 
 
 def check_backend(name: str) -> str:
@@ -47,13 +48,38 @@ def init_backend(name: str, *, debug: bool = False, random_seed: int = 0, quiet:
         taichi_frontend.install()  # kernels compile about a third faster (see the module)
 
         arch = ti.cpu if name == "taichi-cpu" else ti.cuda
-        ti.init(arch=arch, debug=debug, random_seed=random_seed, log_level=ti.WARN if quiet else ti.INFO,
-                kernel_profiler=kernel_profiler, **cpu_options(arch == ti.cpu))
+        opts = dict(arch=arch, debug=debug, random_seed=random_seed, log_level=ti.WARN if quiet else ti.INFO,
+                    kernel_profiler=kernel_profiler, **cpu_options(arch == ti.cpu))
+        ti.init(**opts)
         actual = ti.lang.impl.current_cfg().arch
     if actual != arch:
         raise RuntimeError(f"backend {name!r} requested but Taichi started on {actual}; is a CUDA GPU available?")
     _current = name
+    _options.clear()
+    _options.update(opts)
     return name
+
+
+def restart() -> None:
+    """Release every field and compiled kernel and start Taichi again with the options it had.
+
+    A kernel's offline-cache key holds the ids of the SNodes it touches, and those count up from the
+    program's start: a second scene of the same size built in one program compiles again from nothing,
+    while one built after a restart gets the ids a fresh process would and loads its kernels from the
+    cache (a 2-env task env: about 11 s compiling, 3 s loading). Every object that holds a field (a
+    World, an env, a renderer) is dead afterwards. A program that has declared no field yet is left as
+    it is (a restart costs about 0.13 s)."""
+    if _current is None:
+        raise RuntimeError("restart(): no backend was initialised through dexpour_ti.backend.init_backend")
+    import taichi as ti
+
+    runtime = ti.lang.impl.get_runtime()
+    if not runtime.global_vars and runtime.prog.get_snode_tree_size() == 0:
+        return
+
+    with contextlib.redirect_stdout(sys.stderr):
+        ti.reset()  # (writes the kernels compiled so far to the offline cache)
+        ti.init(**_options)
 
 
 def cpu_options(cpu: bool) -> dict:

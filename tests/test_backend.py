@@ -70,3 +70,32 @@ def test_a_loop_over_a_few_hundred_envs_runs_on_more_than_one_thread():
     handshake()
     assert flag[None] == 1
     assert waited[None] < bound, "iteration 0 never saw iteration 255's flag: the loop ran on one thread"
+
+
+def test_restart_keeps_the_options_and_lets_the_cache_serve_a_second_scene():
+    """After backend.restart the init's options hold again, and a scene built the same way as before the
+    restart gets the same SNode ids, so its kernels' offline-cache keys (which hold those ids) match: a
+    second scene built without a restart gets new ids."""
+    import taichi as ti
+    from taichi.lang import impl
+
+    from dexpour_ti.physics.config import Liquid, WorldConfig
+    from dexpour_ti.physics.world import World
+
+    def build_ids():
+        w = World(WorldConfig(num_envs=2, max_particles=4, liquid=Liquid.PROXY))
+        w.step()
+        return [w.x.snode.ptr.id, w.mug_com.snode.ptr.id, w.x.snode.ptr.get_snode_tree_id()]
+
+    backend.restart()
+    first = build_ids()
+    assert build_ids() != first  # the same scene again, in the same program: new ids, a compile from nothing
+    backend.restart()
+    assert build_ids() == first
+    cfg = impl.current_cfg()
+    assert cfg.arch == (ti.cpu if backend.current_backend() == "taichi-cpu" else ti.cuda)
+    if cfg.arch == ti.cpu:
+        assert cfg.make_cpu_multithreading_loop is False and cfg.fast_math is False and cfg.cfg_optimization is False
+    backend.restart()
+    assert not impl.get_runtime().global_vars and impl.get_runtime().prog.get_snode_tree_size() == 0
+    backend.restart()  # (nothing declared since: left as it is)

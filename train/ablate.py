@@ -39,7 +39,18 @@ PAPER_TABLE_II = {"full_curriculum": (0.92, 1.00, 1.00, 24.1), "full": (0.0, 0.0
                   "stages_123": (0.91, 1.00, 1.00, 29.1), "stages_124": (0.0, 0.96, 0.0, None),
                   "stages_134": (0.0, 0.0, 0.0, None), "stages_234": (0.0, 0.0, 0.0, None),
                   "goal_only": (0.0, 0.0, 0.0, None)}
-METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc")
+#: The training method every configuration of a sweep shares, as `train/ppo.py` flags: `paper`, the
+#: paper's (23 joint actions, the grasp terms gated by mu, stages by iteration); `synergy`, the pure PPO
+#: that learns to grasp and lift on 2 cores (palm deltas + one grip value, the grasp terms gated by
+#: lambda, stages by the gates' rates; README, "Pure PPO"). The reward configuration is the ablation's.
+METHODS: dict[str, tuple[str, ...]] = {
+    "paper": (),
+    "synergy": ("--action-mode", "synergy", "--grasp-shaping", "lambda", "--curriculum-by", "competence",
+                "--grip-log-std-init", "-1.0"),
+}
+METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc", "gate_mu",
+           "gate_v", "gate_rho", "max_cup_height")
+"""From train/eval.py; the gates' rates and the highest lift tell configurations apart before any pours."""
 COLUMNS = ("config", "paper_config", "seeds", *METRICS, *(f"{m}_std" for m in METRICS), "train_wall_s",
            "iterations", "paper_transfer_efficiency", "paper_align_success", "paper_grasp_success",
            "paper_rmse_cup_acc")
@@ -123,8 +134,9 @@ def markdown(rows: list[dict], title: str) -> str:
         return "n/a" if m is None else f"{m:.2f}" + (f" ± {s:.2f}" if s else "")
 
     lines = [f"### {title}", "", "| # | configuration | seeds | transfer efficiency (paper) | align success (paper) | "
-             "grasp success (paper) | RMSE cup acc [m/s^2] (paper) | training wall [s] |",
-             "|---|---|---:|---|---|---|---|---:|"]
+             "grasp success (paper) | RMSE cup acc [m/s^2] (paper) | mu | v | rho | highest lift [m] | "
+             "training wall [s] |",
+             "|---|---|---:|---|---|---|---|---|---|---|---|---:|"]
     for r in rows:
         paper_rmse = "Failed" if r["paper_rmse_cup_acc"] is None else f"{r['paper_rmse_cup_acc']}"
         lines.append(
@@ -132,7 +144,10 @@ def markdown(rows: list[dict], title: str) -> str:
             f"{pct(r['transfer_efficiency'], r['transfer_efficiency_std'])} ({pct(r['paper_transfer_efficiency'])}) | "
             f"{pct(r['align_success'], r['align_success_std'])} ({pct(r['paper_align_success'])}) | "
             f"{pct(r['grasp_success'], r['grasp_success_std'])} ({pct(r['paper_grasp_success'])}) | "
-            f"{num(r['rmse_cup_acc'], r['rmse_cup_acc_std'])} ({paper_rmse}) | {num(r['train_wall_s'])} |")
+            f"{num(r['rmse_cup_acc'], r['rmse_cup_acc_std'])} ({paper_rmse}) | "
+            f"{pct(r['gate_mu'], r['gate_mu_std'])} | {pct(r['gate_v'], r['gate_v_std'])} | "
+            f"{pct(r['gate_rho'], r['gate_rho_std'])} | {num(r['max_cup_height'], r['max_cup_height_std'])} | "
+            f"{num(r['train_wall_s'])} |")
     lines += ["", "mean ± sample standard deviation over the seeds; the paper's Table II in brackets (200 trials)."]
     return "\n".join(lines) + "\n"
 
@@ -152,6 +167,7 @@ def write_tables(out: Path, runs: list[dict], configs: list[str], title: str) ->
 def parse_args(argv: list[str] | None = None):
     p = cli.parser(__doc__, seed=None)
     p.add_argument("--preset", default="quick", help="training preset for every run (equal budgets)")
+    p.add_argument("--method", default="paper", choices=sorted(METHODS), help="the training method (METHODS)")
     p.add_argument("--iterations", type=cli.positive_int, default=None)
     p.add_argument("--num-envs", type=cli.positive_int, default=None)
     p.add_argument("--max-minutes", type=cli.positive_float, default=None, help="per run")
@@ -185,7 +201,7 @@ def parse_args(argv: list[str] | None = None):
 
 
 def specs(args) -> list[dict]:
-    train = ["--preset", args.preset, "--fill", str(args.fill), "--backend", args.backend]
+    train = ["--preset", args.preset, "--fill", str(args.fill), "--backend", args.backend, *METHODS[args.method]]
     train += ["--iterations", str(args.iterations)] if args.iterations else []
     train += ["--num-envs", str(args.num_envs)] if args.num_envs else []
     train += ["--max-minutes", str(args.max_minutes)] if args.max_minutes else []
@@ -231,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
                 bar.update(1)
         ray.shutdown()
     rows.sort(key=lambda r: (args.config_list.index(r["config"]), r["seed"]))
-    title = (f"Ablations: preset {args.preset}, evaluated in {args.eval_liquid} at {args.fill:.0%} fill, "
+    title = (f"Ablations: preset {args.preset}, method {args.method}, evaluated in {args.eval_liquid} at {args.fill:.0%} fill, "
              f"{args.eval_episodes} episodes per run")
     table = write_tables(out, rows, args.config_list, title)
     print(markdown(table, title))
