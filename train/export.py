@@ -39,7 +39,8 @@ def export_checkpoint(ck: Path, out: Path, device: str = "cpu") -> Path:
         raise CheckpointError(f"checkpoint {ck} is damaged ({type(e).__name__}: {str(e)[:200]})") from None
     task = json.loads((run / "config.json").read_text())["task"]
     state = json.loads((ck / "state.json").read_text())
-    meta = {"run": str(run), "checkpoint": ck.name, "iteration": state["iteration"], "timesteps": state["timesteps"]}
+    meta = {"run": str(run), "checkpoint": ck.name, "iteration": state["iteration"], "timesteps": state["timesteps"],
+            "wall_s": state.get("wall_s")}  # (the training wall up to that checkpoint, across resumes)
     return export_to(out, model, vec, task, meta)
 
 

@@ -362,7 +362,8 @@ def train(args: argparse.Namespace) -> int:
         if score is not None and (best is None or tuple(score) > tuple(best["score"])):
             best = {"score": list(score), "iteration": iteration, "episodes": len(window)}
             export(run, model, vec, cfg, name="policy_best.pt",
-                   meta={"iteration": iteration, "timesteps": int(model.num_timesteps), "best": best})
+                   meta={"iteration": iteration, "timesteps": int(model.num_timesteps), "best": best,
+                         "wall_s": round(wall(), 1)})
             say(f"[ppo] iteration {iteration}: best so far (transfer {score[0]:.3f}, return {score[1]:.0f} over "
                 f"{len(window)} episodes) -> {run / 'policy_best.pt'}")
         save_checkpoint(run, model, vec, sched, cfg, iteration, wall(), stage, best)

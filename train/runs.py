@@ -78,7 +78,8 @@ def save_checkpoint(run: Path, model, vec, sched, cfg, iteration: int, wall: flo
                                                 "lr": sched.lr, "wall_s": wall, "stage": stage, "best": best}))
     shutil.rmtree(ck, ignore_errors=True)
     tmp.rename(ck)
-    export(run, model, vec, cfg, meta={"iteration": iteration, "timesteps": int(model.num_timesteps)})
+    export(run, model, vec, cfg, meta={"iteration": iteration, "timesteps": int(model.num_timesteps),
+                                       "wall_s": round(wall, 1)})
     return ck
 
 

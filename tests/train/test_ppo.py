@@ -58,6 +58,9 @@ def test_run_folder(run1):
     best = policy_io.load_policy(run1 / "policy_best.pt")  # the one checkpoint is the best so far
     assert best.meta["best"]["iteration"] == 1 and best.meta["best"]["episodes"] == int(r[0]["episodes"]) >= 2
     assert best.meta["best"]["score"][1] == pytest.approx(float(r[0]["episode_return"]), abs=1e-3)
+    # each policy file records the training wall up to its iteration, as the log does
+    assert best.meta["wall_s"] == pytest.approx(float(r[0]["wall_s"]), abs=0.2)
+    assert pol.meta["wall_s"] >= best.meta["wall_s"]
 
 
 def test_best_score_ranks_transfer_then_return():
@@ -132,12 +135,19 @@ def test_damaged_checkpoint_and_policy_are_refused(run1, tmp_path):
         pol.check_env(timed)
 
 
-def test_eval_of_the_exported_policy(run1):
+def test_eval_of_the_exported_policy(run1, tmp_path):
+    import json
+
+    from train import export
     from train.eval import evaluate
 
     out = evaluate("expert", "proxy", 0.7, episodes=1, num_envs=1, seed=3, checkpoint=str(run1 / "policy.pt"),
                    episode_seconds=0.5, progress=False)
     assert out["policy"].startswith("checkpoint:") and out["mean_episode_steps"] == 30
+    ck = run1 / "checkpoints" / "iter_000001"
+    assert export.main([str(ck), "--out", str(tmp_path / "p.pt")]) == 0
+    meta = policy_io.load_policy(tmp_path / "p.pt").meta  # a policy exported from a checkpoint: its training wall
+    assert meta["iteration"] == 1 and meta["wall_s"] == json.loads((ck / "state.json").read_text())["wall_s"]
 
 
 def test_normalised_returns_by_hand():
