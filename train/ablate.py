@@ -5,6 +5,9 @@ seeds with the paper's numbers beside ours.
     python train/ablate.py --preset quick --seeds 0,1 --eval-episodes 20 --out runs/ablation
     python train/ablate.py --preset cpu --configs full_curriculum,full --seeds 0,1,2 --out runs/ablation_cpu
     python train/ablate.py --address auto ...        # join a running Ray cluster (see docs/training.md)
+    # Table III, the policy half: the same method trained on proxies and on the coarsest PBF fluid
+    python train/ablate.py --preset cpu --method synergy --configs full_curriculum --train-liquid fluid \
+        --fluid-particles 32 --out runs/table3_fluid
 
 Each (configuration, seed) is one Ray task holding `--cpus-per-run` CPUs (and `--gpus-per-run` GPUs); it
 runs `train/ppo.py` and then `train/eval.py` on the run's `policy_best.pt` in their own processes, so one
@@ -51,10 +54,12 @@ METHODS: dict[str, tuple[str, ...]] = {
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc", "gate_mu",
            "gate_v", "gate_rho", "max_cup_height")
 """From train/eval.py; the gates' rates and the highest lift tell configurations apart before any pours."""
+COST = ("mean_episode_steps", "mean_iteration_s", "peak_rss_mb", "particles_per_env")
+"""The episode length in the evaluation and what training cost (train/ppo.py's summary.json): Table III."""
 COLUMNS = ("config", "paper_config", "seeds", *METRICS, *(f"{m}_std" for m in METRICS), "train_wall_s",
-           "iterations", "paper_transfer_efficiency", "paper_align_success", "paper_grasp_success",
+           "iterations", *COST, "paper_transfer_efficiency", "paper_align_success", "paper_grasp_success",
            "paper_rmse_cup_acc")
-RUN_COLUMNS = ("config", "seed", *METRICS, "train_wall_s", "iterations", "policy", "error")
+RUN_COLUMNS = ("config", "seed", *METRICS, "train_wall_s", "iterations", *COST, "policy", "error")
 
 
 # ---------------------------------------------------------------- one run (a Ray task)
@@ -91,8 +96,10 @@ def run_one(spec: dict) -> dict:
     with open(run / "progress.csv") as f:
         iterations = sum(1 for _ in csv.DictReader(f))
     trained = json.loads((run / "trained.json").read_text())
+    summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
     row.update({k: res.get(k) for k in METRICS}, train_wall_s=trained["wall_s"], iterations=iterations,
-               policy=policy.name)
+               mean_episode_steps=res.get("mean_episode_steps"), policy=policy.name,
+               **{k: summary.get(k) for k in COST[1:]})
     tmp = result.with_suffix(".tmp")
     tmp.write_text(json.dumps(row, indent=1))
     tmp.rename(result)
@@ -117,7 +124,8 @@ def aggregate(rows: list[dict], configs: list[str]) -> list[dict]:
         for m in METRICS:
             agg[m], agg[f"{m}_std"] = _mean_std([r.get(m) for r in done])
         agg["train_wall_s"], _ = _mean_std([r.get("train_wall_s") for r in done])
-        agg["iterations"], _ = _mean_std([r.get("iterations") for r in done])
+        for k in ("iterations", *COST):
+            agg[k], _ = _mean_std([r.get(k) for r in done])
         for k, v in zip(("transfer_efficiency", "align_success", "grasp_success", "rmse_cup_acc"), PAPER_TABLE_II[name]):
             agg[f"paper_{k}"] = v
         out.append(agg)
@@ -135,8 +143,8 @@ def markdown(rows: list[dict], title: str) -> str:
 
     lines = [f"### {title}", "", "| # | configuration | seeds | transfer efficiency (paper) | align success (paper) | "
              "grasp success (paper) | RMSE cup acc [m/s^2] (paper) | mu | v | rho | highest lift [m] | "
-             "training wall [s] |",
-             "|---|---|---:|---|---|---|---|---|---|---|---|---:|"]
+             "training wall [s] | s / iteration |",
+             "|---|---|---:|---|---|---|---|---|---|---|---|---:|---:|"]
     for r in rows:
         paper_rmse = "Failed" if r["paper_rmse_cup_acc"] is None else f"{r['paper_rmse_cup_acc']}"
         lines.append(
@@ -147,7 +155,7 @@ def markdown(rows: list[dict], title: str) -> str:
             f"{num(r['rmse_cup_acc'], r['rmse_cup_acc_std'])} ({paper_rmse}) | "
             f"{pct(r['gate_mu'], r['gate_mu_std'])} | {pct(r['gate_v'], r['gate_v_std'])} | "
             f"{pct(r['gate_rho'], r['gate_rho_std'])} | {num(r['max_cup_height'], r['max_cup_height_std'])} | "
-            f"{num(r['train_wall_s'])} |")
+            f"{num(r['train_wall_s'])} | {num(r['mean_iteration_s'])} |")
     lines += ["", "mean ± sample standard deviation over the seeds; the paper's Table II in brackets (200 trials)."]
     return "\n".join(lines) + "\n"
 
@@ -168,6 +176,10 @@ def parse_args(argv: list[str] | None = None):
     p = cli.parser(__doc__, seed=None)
     p.add_argument("--preset", default="quick", help="training preset for every run (equal budgets)")
     p.add_argument("--method", default="paper", choices=sorted(METHODS), help="the training method (METHODS)")
+    p.add_argument("--train-liquid", default="proxy", choices=cli.LIQUIDS,
+                   help="what the mug holds in training (Table III: proxy vs fluid)")
+    p.add_argument("--fluid-particles", type=cli.positive_int, default=None,
+                   help="--train-liquid fluid: the coarsest PBF lattice holding this many (train/ppo.py)")
     p.add_argument("--iterations", type=cli.positive_int, default=None)
     p.add_argument("--num-envs", type=cli.positive_int, default=None)
     p.add_argument("--max-minutes", type=cli.positive_float, default=None, help="per run")
@@ -195,13 +207,17 @@ def parse_args(argv: list[str] | None = None):
         p.error(f"--seeds must be comma-separated integers, got {args.seeds!r}")
     if not args.seed_list or min(args.seed_list) < 0:
         p.error(f"--seeds must name at least one seed >= 0, got {args.seeds!r}")
+    if args.fluid_particles is not None and args.train_liquid != "fluid":
+        p.error("--fluid-particles needs --train-liquid fluid")
     if args.gpus_per_run < 0:
         p.error("--gpus-per-run must be >= 0")
     return args
 
 
 def specs(args) -> list[dict]:
-    train = ["--preset", args.preset, "--fill", str(args.fill), "--backend", args.backend, *METHODS[args.method]]
+    train = ["--preset", args.preset, "--fill", str(args.fill), "--backend", args.backend, *METHODS[args.method],
+             "--liquid", args.train_liquid]
+    train += ["--fluid-particles", str(args.fluid_particles)] if args.fluid_particles else []
     train += ["--iterations", str(args.iterations)] if args.iterations else []
     train += ["--num-envs", str(args.num_envs)] if args.num_envs else []
     train += ["--max-minutes", str(args.max_minutes)] if args.max_minutes else []
@@ -247,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
                 bar.update(1)
         ray.shutdown()
     rows.sort(key=lambda r: (args.config_list.index(r["config"]), r["seed"]))
-    title = (f"Ablations: preset {args.preset}, method {args.method}, evaluated in {args.eval_liquid} at {args.fill:.0%} fill, "
+    title = (f"Ablations: preset {args.preset}, method {args.method}, trained on {args.train_liquid}, evaluated in {args.eval_liquid} at {args.fill:.0%} fill, "
              f"{args.eval_episodes} episodes per run")
     table = write_tables(out, rows, args.config_list, title)
     print(markdown(table, title))

@@ -9,7 +9,8 @@
 A run folder holds config.json (everything resolved), progress.csv (one row per iteration),
 tb/ (TensorBoard), checkpoints/iter_N/ (SB3 zip + normalisation + state, for --resume), policy.pt
 (actor + observation statistics, weights only: what eval and rendering load), policy_best.pt (the
-checkpoint whose episodes transferred most, see `best_score`) and reward.png.
+checkpoint whose episodes transferred most, see `best_score`), summary.json (what the run cost: wall,
+time per iteration, peak memory, particles per env) and reward.png.
 """
 
 from __future__ import annotations
@@ -64,6 +65,22 @@ def csv_columns() -> list[str]:
             + list(EPISODE_KEYS) + [f"sum_{t}" for t in TERM_NAMES])
 
 
+def write_summary(run: Path, env, model, iteration: int, wall_s: float) -> dict:
+    """RUN/summary.json: what the run cost (the paper's Table III columns): training wall, mean time per
+    iteration (the first, which compiles, left out), peak memory of this process, particles per env."""
+    import resource
+
+    with open(run / "progress.csv") as f:
+        iter_s = [float(r["iter_s"]) for r in csv.DictReader(f)][1:]
+    summary = {"iterations": iteration, "timesteps": int(model.num_timesteps), "wall_s": round(wall_s, 1),
+               "mean_iteration_s": round(float(np.mean(iter_s)), 3) if iter_s else None,
+               "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+               "liquid": env.cfg.liquid.name.lower(), "particle_spacing_m": env.cfg.particle_spacing,
+               "particles_per_env": int(env.world.num_active_particles().max())}
+    (run / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
 def build_task_config(args, p: TrainPreset):
     from dexpour_ti.physics.config import Liquid
     from dexpour_ti.task.config import Gates, TaskConfig, ablation
@@ -71,8 +88,13 @@ def build_task_config(args, p: TrainPreset):
     liquid = {"proxy": Liquid.PROXY, "fluid": Liquid.FLUID}.get(args.liquid)
     if liquid is None:
         raise ValueError(f"unknown liquid {args.liquid!r}: use proxy or fluid")
+    spacing = {}
+    if getattr(args, "fluid_particles", None):  # the coarsest lattice whose fill holds that many particles
+        from dexpour_ti.physics import scene
+
+        spacing["particle_spacing"] = scene.spacing_for_count(scene.MugGeometry(), args.fill, args.fluid_particles)
     base = TaskConfig(num_envs=args.num_envs or p.num_envs, liquid=liquid, fill=args.fill, seed=args.seed,
-                      **OBSERVATIONS[args.obs], curriculum=p.curriculum(),
+                      **OBSERVATIONS[args.obs], curriculum=p.curriculum(), **spacing,
                       episode_seconds=args.episode_seconds, action_mode=getattr(args, "action_mode", "joint"),
                       gates=Gates(grasp_shaping=getattr(args, "grasp_shaping", "mu")))
     return ablation(args.ablation, base)
@@ -182,6 +204,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--iterations", type=cli.positive_int, default=None, help="override the preset's PPO iterations")
     p.add_argument("--fill", type=cli.fill_fraction, default=0.7, help="fill level of the mug")
     p.add_argument("--episode-seconds", type=cli.positive_float, default=14.0, help="episode time limit [s]")
+    p.add_argument("--fluid-particles", type=cli.positive_int, default=None,
+                   help="--liquid fluid: train on the coarsest PBF lattice whose fill holds at least this many "
+                        "particles (the paper's Table III: 32); default the 1 cm evaluation spacing")
     p.add_argument("--ablation", default="full_curriculum", choices=sorted(ABLATIONS),
                    help="reward preset (dexpour_ti.task.config.ABLATIONS)")
     p.add_argument("--demos", type=cli.nonnegative_int, default=0,
@@ -228,6 +253,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     a = cli.parse(p, argv)
     if a.curriculum_rate > 1.0:
         p.error(f"--curriculum-rate is a fraction in (0, 1], got {a.curriculum_rate}")
+    if a.fluid_particles is not None and a.liquid != "fluid":
+        p.error("--fluid-particles sets the PBF lattice: it needs --liquid fluid")
     if a.grip_log_std_init is not None and a.action_mode != "synergy":
         p.error("--grip-log-std-init is for --action-mode synergy (its last action is the grip)")
     if a.demos > 0 and a.action_mode != "joint":
@@ -272,7 +299,7 @@ def train(args: argparse.Namespace) -> int:
             raise CheckpointError(f"{run} already holds a run: continue it with --resume {run}, or pass --overwrite "
                                   f"to start afresh there, or choose another --run-dir")
         for old in ("checkpoints", "tb", "progress.csv", "policy.pt", "policy_best.pt", "policy_bc.pt", "bc.json",
-                    "curriculum.csv"):
+                    "curriculum.csv", "summary.json"):
             if (run / old).is_dir():
                 shutil.rmtree(run / old)
             else:
@@ -422,6 +449,7 @@ def train(args: argparse.Namespace) -> int:
         checkpoint()
     say(f"[ppo] {iteration} iterations, {model.num_timesteps} timesteps, {time.time() - t_start:.0f} s; "
         f"policy {run / 'policy.pt'}, log {run / 'progress.csv'}")
+    write_summary(run, env, model, iteration, wall())
     if not args.no_plot:
         try:
             from viz import plot_training

@@ -23,6 +23,9 @@ def test_bad_configuration_is_refused_before_anything_starts(tmp_path):
     with pytest.raises(SystemExit):
         ablate.main([*TINY, "--configs", "full", "--seeds", "a,b", "--out", str(out)])
     assert not out.exists()
+    with pytest.raises(SystemExit):  # a PBF lattice for proxies
+        ablate.main([*TINY, "--configs", "full", "--fluid-particles", "32", "--out", str(out)])
+    assert not out.exists()
 
 
 @pytest.mark.slow
@@ -37,7 +40,13 @@ def test_sweep_makes_the_table_and_resumes(tmp_path):
     assert rows[0]["transfer_efficiency"] != "" and rows[0]["paper_transfer_efficiency"] == "0.0"
     assert "| 7 | goal_only | 1 |" in (out / "table.md").read_text() and (out / "table.png").is_file()
     with open(out / "runs.csv") as f:
-        assert len(list(csv.DictReader(f))) == 2
+        runs = list(csv.DictReader(f))
+    assert len(runs) == 2
+    # what each run cost, from train/ppo.py's summary.json: goal_only has no curriculum (32 proxy spheres
+    # throughout), stages_234 stopped in the curriculum's first stage (1 sphere)
+    assert all(float(r["peak_rss_mb"]) > 100 for r in runs)
+    assert [r["particles_per_env"] for r in runs] == ["32", "1"]
+    assert float(runs[0]["mean_episode_steps"]) == 12  # 0.2 s at 60 Hz
     kept = out / "goal_only" / "seed_0" / "result.json"
     kept_time = kept.stat().st_mtime_ns
     # interrupted after stages_234 trained, before its evaluation finished

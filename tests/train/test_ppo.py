@@ -63,6 +63,19 @@ def test_run_folder(run1):
     assert pol.meta["wall_s"] >= best.meta["wall_s"]
 
 
+def test_fluid_particles_pick_the_coarsest_lattice_that_holds_them():
+    from dexpour_ti.physics import scene
+
+    a = ppo.parse_args(["--liquid", "fluid", "--fluid-particles", "32", "--fill", "0.7"])
+    cfg = ppo.build_task_config(a, ppo.resolve_preset(a))
+    mug = scene.MugGeometry()
+    assert scene.fill_count(mug, 0.7, cfg.particle_spacing) >= 32
+    assert cfg.particle_spacing > 0.02  # far coarser than the 1 cm evaluation liquid
+    assert ppo.build_task_config(ppo.parse_args([]), ppo.resolve_preset(a)).particle_spacing == 0.01
+    with pytest.raises(SystemExit):
+        ppo.parse_args(["--fluid-particles", "32"])  # proxies have no lattice
+
+
 def test_best_score_ranks_transfer_then_return():
     eps = lambda tr, ret: [{"transfer_efficiency": tr, "episode_return": ret}] * 2  # noqa: E731
     assert ppo.best_score([]) is None
