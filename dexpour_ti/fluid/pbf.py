@@ -35,14 +35,15 @@ def spiky_grad_mag(r: np.ndarray, h: float) -> np.ndarray:
 
 
 def lattice_constants(spacing: float, params: FluidParams) -> tuple[float, float, float]:
-    """(particle mass [kg], rest density rho0 [kg/m^3], S0 [1/m^2]) of a cubic lattice at `spacing`."""
+    """(particle mass [kg], rest density rho0 [kg/m^3], S0 [1/m^2]) of a cubic lattice at `spacing`
+    (rho0 times FluidParams.rest_density_scale)."""
     h = params.kernel_ratio * spacing
     n = int(math.ceil(params.kernel_ratio)) + 1
     g = np.arange(-n, n + 1) * spacing
     offsets = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
     r = np.linalg.norm(offsets, axis=1)
     mass = params.rest_density * spacing**3
-    rho0 = mass * poly6(r, h).sum()
+    rho0 = mass * poly6(r, h).sum() * params.rest_density_scale
     nb = r > 0
     grads = (mass / rho0) * (spiky_grad_mag(r[nb], h)[:, None] * (-offsets[nb] / r[nb, None]))
     s0 = float((grads.sum(axis=0) ** 2).sum() + (grads**2).sum())

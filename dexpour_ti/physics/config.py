@@ -106,6 +106,11 @@ class FluidParams:
     """Density of the liquid [kg/m^3]; a particle's mass is rest_density * spacing^3."""
     kernel_ratio: float = 1.6
     """Smoothing length h / particle spacing d."""
+    rest_density_scale: float = 1.0
+    """rho0 as a multiple of the poly6 sum of an interior particle of a cubic lattice. The settled liquid
+    is no lattice: at 1.0 its kernel sum reaches rho0 at 1.6-1.8 % fewer particles per volume (a still
+    column stands that much taller than V/A, at 1 and 0.5 cm); 1.02 puts it within 0.05 %
+    (`bench/hydrostatic.py`). 1.0 until every fluid figure is measured again at 1.02."""
     iterations: int = 4
     """Constraint iterations per substep (density, and with them every contact of the world). Two
     hold a still column (hydrostatic test) but let a mug held by the drive-limited hand buzz and
@@ -131,6 +136,10 @@ class FluidParams:
     reaction would have to reach the mug)."""
     max_neighbours: int = 64
     """Capacity of each particle's neighbour list; overflow is counted per env, never silent."""
+
+    def __post_init__(self) -> None:
+        if not self.rest_density_scale > 0:
+            raise ValueError(f"rest_density_scale must be > 0, got {self.rest_density_scale}")
 
 
 @dataclass(frozen=True, kw_only=True)
