@@ -47,9 +47,10 @@ def read_table(path: str | Path) -> tuple[list[str], dict[str, np.ndarray]]:
             return math.nan
 
     cols = {c: np.array([num(r[c]) for r in rows]) for c in COLUMNS[1:]}
-    for c in COLUMNS[1:]:  # the spread over seeds, when the table has one (train/ablate.py)
-        if f"{c}_std" in rows[0]:
-            cols[f"{c}_std"] = np.array([num(r[f"{c}_std"]) for r in rows])
+    for c in COLUMNS[1:]:  # the spread over seeds and the paper's values, when the table has them (train/ablate.py)
+        for extra in (f"{c}_std", f"paper_{c}"):
+            if extra in rows[0]:
+                cols[extra] = np.array([num(r[extra]) for r in rows])
     return [r["config"] for r in rows], cols
 
 
@@ -64,8 +65,15 @@ def plot(table: str | Path, out: Path) -> list[Path]:
     for k, (key, label) in enumerate(RATES):
         y = cols[key] * 100.0
         err = cols.get(f"{key}_std")
-        bars = ax.bar(x + (k - (len(RATES) - 1) / 2) * width, np.nan_to_num(y), width, label=label,
-                      yerr=None if err is None else np.nan_to_num(err * 100.0), capsize=2)
+        if err is not None:  # the spread, drawn within 0-100 %
+            e, yy = np.nan_to_num(err * 100.0), np.nan_to_num(y)
+            err = np.stack([np.minimum(e, yy), np.minimum(e, 100.0 - yy)])
+        xk = x + (k - (len(RATES) - 1) / 2) * width
+        bars = ax.bar(xk, np.nan_to_num(y), width, label=label, yerr=err, capsize=2)
+        paper = cols.get(f"paper_{key}")
+        if paper is not None:
+            ax.hlines(paper * 100.0, xk - width / 2, xk + width / 2, colors="k", linewidths=2,
+                      label="the paper" if k == 0 else None)
         for b, v in zip(bars, y):
             ax.text(b.get_x() + b.get_width() / 2, (v if np.isfinite(v) else 0.0) + 1,
                     f"{v:.0f}" if np.isfinite(v) else "n/a", ha="center", va="bottom", fontsize=7)
@@ -73,7 +81,7 @@ def plot(table: str | Path, out: Path) -> list[Path]:
     ax.set_ylim(0, 112)
     ax.set_ylabel("%")
     ax.set_title("success rates")
-    ax.legend(fontsize=8, loc="upper right", ncol=3)
+    ax.legend(fontsize=8, loc="upper right", ncol=4)
     ax.grid(axis="y", alpha=0.3)
     r = cols["rmse_cup_acc"]
     bars = ax2.bar(x, np.nan_to_num(r), 0.6, color="0.45")
@@ -82,7 +90,10 @@ def plot(table: str | Path, out: Path) -> list[Path]:
                  ha="center", va="bottom", fontsize=7)
     ax2.set_xticks(x, names, rotation=25, ha="right")
     ax2.set_ylabel("m/s²")
-    ax2.set_title("RMSE cup acceleration (lower: smoother)", fontsize=10)
+    paper = cols.get("paper_rmse_cup_acc")
+    if paper is not None:
+        ax2.hlines(paper, x - 0.3, x + 0.3, colors="k", linewidths=2)
+    ax2.set_title("RMSE cup acc. (lower: smoother)", fontsize=9)
     ax2.grid(axis="y", alpha=0.3)
     fig.suptitle(f"DexPour ablations ({Path(table).name})")
     return save_figure(fig, out)
