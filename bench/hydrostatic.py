@@ -32,6 +32,7 @@ def column(spacing: float, columns: int, layers: int, seconds: float, iterations
            rest_density_scale: float) -> dict:
     """Settle the column and measure it (see the module docstring)."""
     from dexpour_ti.physics import scene
+    from dexpour_ti.physics.accounting import still_column
     from dexpour_ti.physics.config import BoxContainer, FluidParams, Liquid, WorldConfig
     from dexpour_ti.physics.world import World
 
@@ -53,18 +54,14 @@ def column(spacing: float, columns: int, layers: int, seconds: float, iterations
     wall = time.perf_counter() - t0
     x = world.particle_positions()[0, : len(lattice)].astype(float)
     rho = world.densities()[0, : len(lattice)] / world.pbf.rho0
-    z = np.sort(x[:, 2])
-    expected = len(lattice) * d**3 / (n * d) ** 2  # V / A
-    top = z[-n * n:].mean() + d / 2
-    h = world.pbf.h
-    interior = np.all((x[:, :2] > lo + h) & (x[:, :2] < hi - h), axis=1) & (x[:, 2] > h) & (x[:, 2] < top - h)
-    err = rho[interior] - 1.0
+    col = still_column(x, rho, lo, hi, d, world.pbf.h)
+    err, expected = col["error"], col["expected"]
     return {"spacing_m": d, "particles": len(lattice), "columns": n, "layers": layers, "seconds": seconds,
             "iterations": iterations, "rest_density_scale": rest_density_scale,
-            "height_excess": float(top / expected - 1.0), "com_height_excess": float(2 * x[:, 2].mean() / expected - 1.0),
-            "interior_particles": int(interior.sum()), "interior_density_error_mean": float(np.abs(err).mean()),
+            "height_excess": col["top"] / expected - 1.0, "com_height_excess": col["com_height"] / expected - 1.0,
+            "interior_particles": int(col["interior"].sum()), "interior_density_error_mean": float(np.abs(err).mean()),
             "interior_density_error_max": float(np.abs(err).max()), "interior_density_signed_mean": float(err.mean()),
-            "bottom_gap": float(z[: n * n].mean() / d), "neighbour_overflow": overflow, "wall_seconds": round(wall, 2),
+            "bottom_gap": col["bottom"] / d, "neighbour_overflow": overflow, "wall_seconds": round(wall, 2),
             "blown_up": bool(world.blown_up_envs().any())}
 
 

@@ -263,8 +263,8 @@ def main(argv: list[str] | None = None) -> int:
                 bar.update(1)
         ray.shutdown()
     rows.sort(key=lambda r: (args.config_list.index(r["config"]), r["seed"]))
-    title = (f"Ablations: preset {args.preset}, method {args.method}, trained on {args.train_liquid}, evaluated in {args.eval_liquid} at {args.fill:.0%} fill, "
-             f"{args.eval_episodes} episodes per run")
+    title = (f"Ablations: preset {args.preset}, method {args.method}, trained on {args.train_liquid}, evaluated in "
+             f"{args.eval_liquid} at {args.fill:.0%} fill, {args.eval_episodes} episodes per run")
     table = write_tables(out, rows, args.config_list, title)
     print(markdown(table, title))
     try:

@@ -69,3 +69,20 @@ class LiquidAccounting:
         in_mug, in_bowl = self.in_mug.to_numpy(), self.in_bowl.to_numpy()
         return {"in_mug": in_mug, "in_bowl": in_bowl, "spilled": n - in_mug - in_bowl, "total": n,
                 "centroid": self.centroid.to_numpy()}
+
+
+def still_column(x: np.ndarray, rho: np.ndarray, lo, hi, spacing: float, kernel_radius: float) -> dict:
+    """A still column of particles `x` [n, 3] standing on z = 0 in a box whose inner walls span `lo`..`hi`
+    (xy) [m], with densities `rho` [n] in units of rho0. Its height against V / A (rest volume d^3 a
+    particle): the top layer's mean centre + d / 2 (`top`) and twice the mean height (`com_height`, blind
+    to the surface's roughness); and rho - 1 of the interior, the particles farther than the kernel
+    radius from the walls, the floor and the surface (`interior`, a mask)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    per_layer = int(round(np.prod(hi - lo) / spacing**2))
+    z = np.sort(x[:, 2])
+    top = float(z[-per_layer:].mean() + spacing / 2)
+    expected = len(x) * spacing**3 / float(np.prod(hi - lo))
+    h = kernel_radius
+    interior = np.all((x[:, :2] > lo + h) & (x[:, :2] < hi - h), axis=1) & (x[:, 2] > h) & (x[:, 2] < top - h)
+    return {"top": top, "com_height": float(2 * x[:, 2].mean()), "expected": expected, "interior": interior,
+            "error": rho[interior] - 1.0, "bottom": float(z[:per_layer].mean())}

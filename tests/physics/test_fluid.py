@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dexpour_ti.physics import scene
-from dexpour_ti.physics.accounting import LiquidAccounting
+from dexpour_ti.physics.accounting import LiquidAccounting, still_column
 from dexpour_ti.physics.config import BowlGeometry, BoxContainer, Liquid, MugGeometry, WorldConfig
 from dexpour_ti.physics.world import World
 
@@ -92,12 +92,9 @@ def test_hydrostatic_column_density_height_and_settling(run):
     n = run["column_count"]
     x = world.particle_positions()[0, :n]
     rho = world.densities()[0, :n] / world.pbf.rho0
-    h = world.pbf.h
-    top = np.sort(x[:, 2])[-NX * NX:].mean() + D / 2  # top layer centres + half a spacing
     lo, hi = np.array(BOX.center_xy) - NX * D / 2, np.array(BOX.center_xy) + NX * D / 2
-    interior = np.all((x[:, :2] > lo + h) & (x[:, :2] < hi - h), axis=1) & (x[:, 2] > h) & (x[:, 2] < top - h)
-    err = np.abs(rho[interior] - 1.0)
-    expected = n * D**3 / (NX * D) ** 2  # volume / area (rest volume per particle = D^3)
+    col = still_column(x, rho, lo, hi, D, world.pbf.h)
+    top, expected, interior, err = col["top"], col["expected"], col["interior"], np.abs(col["error"])
     print(f"hydrostatic: mean |rho/rho0-1| {err.mean():.4f}, max {err.max():.4f} over {interior.sum()} "
           f"interior particles; surface {top:.4f} m vs V/A {expected:.4f} m; KE {run['ke'][-1]:.2e} J")
     assert interior.sum() > 50
