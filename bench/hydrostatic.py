@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--layers", type=cli.positive_int, default=16)
     parser.add_argument("--seconds", type=cli.positive_float, default=3.0)
     parser.add_argument("--iterations", type=cli.positive_int, default=4, help="PBF constraint iterations")
-    parser.add_argument("--rest-density-scale", type=cli.positive_float, default=1.0,
+    parser.add_argument("--rest-density-scale", type=cli.positive_float, default=FluidParams().rest_density_scale,
                         help="rho0 over the cubic lattice's kernel sum (FluidParams.rest_density_scale)")
     args = cli.parse(parser, argv)
     backend.init_backend(args.backend)

@@ -106,11 +106,11 @@ class FluidParams:
     """Density of the liquid [kg/m^3]; a particle's mass is rest_density * spacing^3."""
     kernel_ratio: float = 1.6
     """Smoothing length h / particle spacing d."""
-    rest_density_scale: float = 1.0
+    rest_density_scale: float = 1.02
     """rho0 as a multiple of the poly6 sum of an interior particle of a cubic lattice. The settled liquid
     is no lattice: at 1.0 its kernel sum reaches rho0 at 1.6-1.8 % fewer particles per volume (a still
     column stands that much taller than V/A, at 1 and 0.5 cm); 1.02 puts it within 0.05 %
-    (`bench/hydrostatic.py`). 1.0 until every fluid figure is measured again at 1.02."""
+    (`bench/hydrostatic.py`, docs/physics.md)."""
     iterations: int = 4
     """Constraint iterations per substep (density, and with them every contact of the world). Two
     hold a still column (hydrostatic test) but let a mug held by the drive-limited hand buzz and

@@ -66,7 +66,7 @@ def test_rest_density_scale_scales_rho0_and_the_constraint_gradients():
     """rho0 is the lattice's kernel sum times the scale; S0 = sum |grad C|^2 follows C = rho / rho0 - 1."""
     from dexpour_ti.fluid.pbf import lattice_constants
 
-    m1, rho1, s1 = lattice_constants(0.01, FluidParams())
+    m1, rho1, s1 = lattice_constants(0.01, FluidParams(rest_density_scale=1.0))
     m2, rho2, s2 = lattice_constants(0.01, FluidParams(rest_density_scale=1.02))
     assert m2 == m1 and rho2 == pytest.approx(1.02 * rho1, rel=1e-12) and s2 == pytest.approx(s1 / 1.02**2, rel=1e-12)
 

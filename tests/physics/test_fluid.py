@@ -99,7 +99,7 @@ def test_hydrostatic_column_density_height_and_settling(run):
           f"interior particles; surface {top:.4f} m vs V/A {expected:.4f} m; KE {run['ke'][-1]:.2e} J")
     assert interior.sum() > 50
     assert err.mean() < 0.005 and err.max() < 0.015
-    assert abs(top - expected) < 0.02 * expected
+    assert abs(top - expected) < 0.005 * expected  # rest_density_scale 1.02; at 1.0 it stands 1.6 % taller
     ke = run["ke"]
     assert ke[-30:].mean() < 0.2 * ke[:30].mean()  # decays towards zero
 
