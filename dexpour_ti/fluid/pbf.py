@@ -138,63 +138,87 @@ class PBFSolver:
         self.boundary_grad_mug = ti.Vector.field(3, float, shape=(num_envs, self.capacity))  # the mug's part
         self.boundary_rho_static = ti.field(float, shape=(num_envs, self.capacity))  # the static walls' part
         self.dx_mug = ti.Vector.field(3, float, shape=(num_envs, self.capacity))  # displacement by the mug
+        # each listed pair's grad W_spiky and W_poly6 at this iteration's positions, kept from the lambda
+        # pass for the correction (the same values, not computed twice)
+        self.pair_grad = ti.Vector.field(3, float, shape=(num_envs, self.capacity, params.max_neighbours))
+        self.pair_w = ti.field(float, shape=(num_envs, self.capacity, params.max_neighbours))
         self.lam = ti.field(float, shape=(num_envs, self.capacity))
         self.density = ti.field(float, shape=(num_envs, self.capacity))
         self.dx = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
         self.dv = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
         self.capped = ti.field(ti.i32, shape=num_envs)  # corrections capped at max_step (cleared by the world)
 
-    @ti.kernel
-    def _kernel_lambda(self, x: ti.template(), num_active: ti.template(), grid: ti.template()):
+    @ti.func
+    def func_lambda_particle(self, x: ti.template(), grid: ti.template(), i_env, i_p):
+        """Particle i_p's density and lambda (Eq. 11), its pairs' kernel values kept for the correction."""
         h, m, rho0 = self.h, self.mass, self.rho0
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < num_active[i_env]:
-                xi = x[i_env, i_p]
-                rho = m * _poly6(0.0, h) + self.boundary_rho[i_env, i_p]
-                grad_i = self.boundary_grad[i_env, i_p]
-                sum_sq = 0.0
-                for k in range(grid.num_neighbours[i_env, i_p]):
-                    j = grid.neighbours[i_env, i_p, k]
-                    rij = xi - x[i_env, j]
-                    rho += m * _poly6(rij.norm_sqr(), h)
-                    g = (m / rho0) * _spiky_grad(rij, h)
-                    grad_i += g
-                    sum_sq += g.norm_sqr()
-                self.density[i_env, i_p] = rho
-                c = ti.max(rho / rho0 - 1.0, 0.0)
-                self.lam[i_env, i_p] = -c / (sum_sq + grad_i.norm_sqr() + self.eps)
+        xi = x[i_env, i_p]
+        rho = m * _poly6(0.0, h) + self.boundary_rho[i_env, i_p]
+        grad_i = self.boundary_grad[i_env, i_p]
+        sum_sq = 0.0
+        for k in range(grid.num_neighbours[i_env, i_p]):
+            j = grid.neighbours[i_env, i_p, k]
+            rij = xi - x[i_env, j]
+            w = _poly6(rij.norm_sqr(), h)
+            sg = _spiky_grad(rij, h)
+            self.pair_w[i_env, i_p, k] = w
+            self.pair_grad[i_env, i_p, k] = sg
+            rho += m * w
+            g = (m / rho0) * sg
+            grad_i += g
+            sum_sq += g.norm_sqr()
+        self.density[i_env, i_p] = rho
+        c = ti.max(rho / rho0 - 1.0, 0.0)
+        self.lam[i_env, i_p] = -c / (sum_sq + grad_i.norm_sqr() + self.eps)
+
+    @ti.func
+    def func_delta_particle(self, grid: ti.template(), i_env, i_p, scorr_scale):
+        """Particle i_p's Jacobi correction (Eqs. 12-14), capped at max_step, from the lambdas and the
+        pairs' kernel values of `func_lambda_particle` (it reads no position, so a caller may move the
+        particle in the same pass); the mug walls' share kept in dx_mug. Returns it."""
+        m, rho0 = self.mass, self.rho0
+        k_corr = self.scorr_k * scorr_scale
+        li = self.lam[i_env, i_p]
+        d = ti.Vector.zero(float, 3)
+        for k in range(grid.num_neighbours[i_env, i_p]):
+            j = grid.neighbours[i_env, i_p, k]
+            s = li + self.lam[i_env, j]
+            if k_corr > 0:
+                s -= k_corr * (self.pair_w[i_env, i_p, k] / self.w_dq) ** self.params.scorr_n
+            d += s * self.pair_grad[i_env, i_p, k]
+        d *= m / rho0
+        d += li * self.boundary_grad[i_env, i_p]  # the walls push back
+        n = d.norm()
+        scale = 1.0
+        if n > self.max_step:
+            scale = self.max_step / n
+            self.capped[i_env] += 1
+        # the mug's share: the world hands the reaction of this push to the mug (two-way)
+        self.dx_mug[i_env, i_p] = scale * li * self.boundary_grad_mug[i_env, i_p]
+        return scale * d
 
     @ti.kernel
-    def _kernel_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template(), apply: ti.template(),
-                      scorr_scale: float):
-        h, m, rho0 = self.h, self.mass, self.rho0
-        k_corr = self.scorr_k * scorr_scale
+    def _kernel_density(self, world: ti.template()):
+        self.func_density(world)
+
+    @ti.func
+    def func_density(self, world: ti.template()):
+        """Per particle: the walls' share of its density, then its density and lambda."""
+        for i_env, i_p in ti.ndrange(world.num_envs, world.capacity):
+            if i_p < world.num_active[i_env]:
+                self.func_boundary_particle(world, i_env, i_p)
+                self.func_lambda_particle(world.x, world.grid, i_env, i_p)
+
+    @ti.kernel
+    def _kernel_delta(self, num_active: ti.template(), grid: ti.template(), scorr_scale: float):
+        self.func_delta(num_active, grid, scorr_scale)
+
+    @ti.func
+    def func_delta(self, num_active: ti.template(), grid: ti.template(), scorr_scale):
+        """Every particle's correction into dx."""
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
-                xi = x[i_env, i_p]
-                li = self.lam[i_env, i_p]
-                d = ti.Vector.zero(float, 3)
-                for k in range(grid.num_neighbours[i_env, i_p]):
-                    j = grid.neighbours[i_env, i_p, k]
-                    rij = xi - x[i_env, j]
-                    s = li + self.lam[i_env, j]
-                    if k_corr > 0:
-                        s -= k_corr * (_poly6(rij.norm_sqr(), h) / self.w_dq) ** self.params.scorr_n
-                    d += s * _spiky_grad(rij, h)
-                d *= m / rho0
-                d += li * self.boundary_grad[i_env, i_p]  # the walls push back
-                n = d.norm()
-                scale = 1.0
-                if n > self.max_step:
-                    scale = self.max_step / n
-                    self.capped[i_env] += 1
-                self.dx[i_env, i_p] = scale * d
-                # the mug's share: the world hands the reaction of this push to the mug (two-way)
-                self.dx_mug[i_env, i_p] = scale * li * self.boundary_grad_mug[i_env, i_p]
-        if ti.static(apply):
-            for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-                if i_p < num_active[i_env]:
-                    x[i_env, i_p] += self.dx[i_env, i_p]
+                self.dx[i_env, i_p] = self.func_delta_particle(grid, i_env, i_p, scorr_scale)
 
     @ti.func
     def wall(self, d, n):
@@ -209,92 +233,94 @@ class PBFSolver:
             g = ((1 - f) * self.grad_table[k] + f * self.grad_table[k + 1]) * n
         return rho, g
 
-    @ti.kernel
-    def _kernel_boundary_density(self, world: ti.template()):
-        """The density and gradient that every wall of `world` within h adds at each fluid particle (the
+    @ti.func
+    def func_boundary_particle(self, world: ti.template(), i_env, i_p):
+        """The density and gradient that every wall of `world` within h adds at fluid particle i_p (the
         mug's part kept apart: its reaction goes to the mug). Flat walls: the floor, the stand, a box's
         sides, the mug's cavity (inner wall and bottom, for a particle inside it) or its solid, the
         bowl's likewise."""
         r_in, r_out, height, bottom = world.mug_dims
-        for i_env, i_p in ti.ndrange(world.num_envs, world.capacity):
-            if i_p < world.num_active[i_env]:
-                xi = world.x[i_env, i_p]
-                rho = 0.0
-                grad = ti.Vector.zero(float, 3)
-                grad_mug = ti.Vector.zero(float, 3)
-                rho_mug = 0.0
-                # the stand and the bowl only within reach of their axis (farther, both walls add 0)
-                a = xi - world.bowl_pos[i_env]
-                near_bowl = a[0] * a[0] + a[1] * a[1] < (world.bowl_reach + self.h) ** 2
-                d, n = world.static_sdf(i_env, xi, 0)  # floor
-                r_, g_ = self.wall(d, n)
-                rho += r_
-                grad += g_
-                if near_bowl:  # stand
-                    d, n = world.static_sdf(i_env, xi, 1)
-                    r_, g_ = self.wall(d, n)
-                    rho += r_
-                    grad += g_
-                if ti.static(world.has_box):
-                    if xi[2] < world.box_height and world.in_box_footprint(world.x_prev[i_env, i_p]):
-                        for ax in ti.static(range(2)):
-                            e = ti.Vector([1.0 if ax == 0 else 0.0, 1.0 if ax == 1 else 0.0, 0.0])
-                            r1, g1 = self.wall(xi[ax] - world.box_lo[ax], e)
-                            r2, g2 = self.wall(world.box_hi[ax] - xi[ax], -e)
-                            rho += r1 + r2
-                            grad += g1 + g2
-                if ti.static(world.has_mug):
-                    rot = world.mug_rot(i_env)
-                    local = world.to_mug(i_env, xi, rot)
-                    if world.side_mug[i_env, i_p] == 1 and local[2] < height:
-                        rho_l, e = sdf.radial(local)
-                        r1, g1 = self.wall(r_in - rho_l, rot @ (-e))
-                        r2, g2 = self.wall(local[2] - bottom, rot @ ti.Vector([0.0, 0.0, 1.0]))
-                        rho_mug += r1 + r2
-                        grad_mug += g1 + g2
-                    else:
-                        d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
-                        r1, g1 = self.wall(d, rot @ n)
-                        rho_mug += r1
-                        grad_mug += g1
-                    rho += rho_mug
-                    grad += grad_mug
-                    self.boundary_grad_mug[i_env, i_p] = grad_mug
-                if ti.static(world.has_bowl):
-                    if near_bowl:
-                        b_in, b_out, b_h, b_t, b_z, b_sr = world.bowl_dims
-                        q = xi - world.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
-                        if world.side_bowl[i_env, i_p] == 1 and q[2] < b_h:
-                            rho_l, e = sdf.radial(q)
-                            r1, g1 = self.wall(b_in - rho_l, -e)
-                            r2, g2 = self.wall(q[2] - b_t, ti.Vector([0.0, 0.0, 1.0]))
-                            rho += r1 + r2
-                            grad += g1 + g2
-                        else:
-                            d, n = world.static_sdf(i_env, xi, 2)
-                            r1, g1 = self.wall(d, n)
-                            rho += r1
-                            grad += g1
-                self.boundary_rho[i_env, i_p] = rho
-                self.boundary_rho_static[i_env, i_p] = rho - rho_mug
-                self.boundary_grad[i_env, i_p] = grad
+        xi = world.x[i_env, i_p]
+        rho = 0.0
+        grad = ti.Vector.zero(float, 3)
+        grad_mug = ti.Vector.zero(float, 3)
+        rho_mug = 0.0
+        # the stand and the bowl only within reach of their axis (farther, both walls add 0)
+        a = xi - world.bowl_pos[i_env]
+        near_bowl = a[0] * a[0] + a[1] * a[1] < (world.bowl_reach + self.h) ** 2
+        d, n = world.static_sdf(i_env, xi, 0)  # floor
+        r_, g_ = self.wall(d, n)
+        rho += r_
+        grad += g_
+        if near_bowl:  # stand
+            d, n = world.static_sdf(i_env, xi, 1)
+            r_, g_ = self.wall(d, n)
+            rho += r_
+            grad += g_
+        if ti.static(world.has_box):
+            if xi[2] < world.box_height and world.in_box_footprint(world.x_prev[i_env, i_p]):
+                for ax in ti.static(range(2)):
+                    e = ti.Vector([1.0 if ax == 0 else 0.0, 1.0 if ax == 1 else 0.0, 0.0])
+                    r1, g1 = self.wall(xi[ax] - world.box_lo[ax], e)
+                    r2, g2 = self.wall(world.box_hi[ax] - xi[ax], -e)
+                    rho += r1 + r2
+                    grad += g1 + g2
+        if ti.static(world.has_mug):
+            rot = world.mug_rot(i_env)
+            local = world.to_mug(i_env, xi, rot)
+            if world.side_mug[i_env, i_p] == 1 and local[2] < height:
+                rho_l, e = sdf.radial(local)
+                r1, g1 = self.wall(r_in - rho_l, rot @ (-e))
+                r2, g2 = self.wall(local[2] - bottom, rot @ ti.Vector([0.0, 0.0, 1.0]))
+                rho_mug += r1 + r2
+                grad_mug += g1 + g2
+            else:
+                d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
+                r1, g1 = self.wall(d, rot @ n)
+                rho_mug += r1
+                grad_mug += g1
+            rho += rho_mug
+            grad += grad_mug
+            self.boundary_grad_mug[i_env, i_p] = grad_mug
+        if ti.static(world.has_bowl):
+            if near_bowl:
+                b_in, b_out, b_h, b_t, b_z, b_sr = world.bowl_dims
+                q = xi - world.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+                if world.side_bowl[i_env, i_p] == 1 and q[2] < b_h:
+                    rho_l, e = sdf.radial(q)
+                    r1, g1 = self.wall(b_in - rho_l, -e)
+                    r2, g2 = self.wall(q[2] - b_t, ti.Vector([0.0, 0.0, 1.0]))
+                    rho += r1 + r2
+                    grad += g1 + g2
+                else:
+                    d, n = world.static_sdf(i_env, xi, 2)
+                    r1, g1 = self.wall(d, n)
+                    rho += r1
+                    grad += g1
+        self.boundary_rho[i_env, i_p] = rho
+        self.boundary_rho_static[i_env, i_p] = rho - rho_mug
+        self.boundary_grad[i_env, i_p] = grad
 
-    def boundary_density(self, world) -> None:
-        """The walls' share of every particle's density and its gradient, from `world`'s shapes (its
-        static SDFs and the mug at its current pose); once per iteration, before `solve_density`."""
-        self._kernel_boundary_density(world)
+    def solve_density(self, world, iteration: int) -> None:
+        """Iteration `iteration` of a substep of `world` (its positions x, counts, neighbour grid and
+        walls): the walls' share, densities and lambdas, then one Jacobi correction of the density
+        constraint into `dx` for the caller to add, fused with its own per-particle work. The
+        artificial pressure enters in the first iteration only, scaled as a force by
+        (dt / scorr_dt)^2 (FluidParams.scorr_k)."""
+        self._kernel_density(world)
+        self._kernel_delta(world.num_active, world.grid, self.scorr_scale(world.h, iteration))
 
-    def solve_density(self, x, num_active, grid, dt: float, iteration: int, *, apply: bool = True) -> None:
-        """Iteration `iteration` of a substep of length dt [s]: one Jacobi pass of the density
-        constraint on positions x (in place; with apply=False the correction is left in `dx` for the
-        caller to add, fused with its own per-particle work). The artificial pressure enters in the
-        first iteration only, scaled as a force by (dt / scorr_dt)^2 (FluidParams.scorr_k)."""
-        self._kernel_lambda(x, num_active, grid)
-        scale = (dt / self.params.scorr_dt) ** 2 if iteration == 0 else 0.0
-        self._kernel_delta(x, num_active, grid, apply, scale)
+    def scorr_scale(self, dt: float, iteration: int) -> float:
+        """The artificial pressure's scale in iteration `iteration` of a substep dt [s]: (dt / scorr_dt)^2
+        in the first iteration, 0 in the others (k_corr = scorr_k / S0 times it)."""
+        return (dt / self.params.scorr_dt) ** 2 if iteration == 0 else 0.0
 
     @ti.kernel
     def xsph(self, x: ti.template(), v: ti.template(), num_active: ti.template(), grid: ti.template()):
+        self.func_xsph(x, v, num_active, grid)
+
+    @ti.func
+    def func_xsph(self, x: ti.template(), v: ti.template(), num_active: ti.template(), grid: ti.template()):
         """XSPH viscosity (Eq. 17): v_i += c sum_j (v_j - v_i) W_ij (m / rho_j), the sum running on over
         the static walls' virtual particles (at rest, density rho0: their share is -v_i rho_b / rho0,
         with the walls' own coefficient FluidParams.wall_viscosity; cf. Akinci et al. 2012)."""

@@ -79,13 +79,22 @@ class NeighbourGrid:
 
     def build(self, x, num_active) -> None:
         """Neighbour lists of the positions x[env, i], i < num_active[env]."""
-        if self.brute_force:
-            self._kernel_build_all_pairs(x, num_active)
-        else:
-            self._kernel_build_hashed(x, num_active)
+        self._kernel_build(x, num_active)
 
     @ti.kernel
-    def _kernel_build_all_pairs(self, x: ti.template(), num_active: ti.template()):
+    def _kernel_build(self, x: ti.template(), num_active: ti.template()):
+        self.func_build(x, num_active)
+
+    @ti.func
+    def func_build(self, x: ti.template(), num_active: ti.template()):
+        """`build`'s parallel loops, for a caller's kernel to run among its own (one launch)."""
+        if ti.static(self.brute_force):
+            self._func_build_all_pairs(x, num_active)
+        else:
+            self._func_build_hashed(x, num_active)
+
+    @ti.func
+    def _func_build_all_pairs(self, x: ti.template(), num_active: ti.template()):
         """Every pair closer than the cell size, in particle order (small capacities)."""
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p == 0:
@@ -95,7 +104,7 @@ class NeighbourGrid:
 
     @ti.func
     def func_build_all_pairs_env(self, x: ti.template(), num_active: ti.template(), i_env):
-        """`_kernel_build_all_pairs` for env i_env alone (the per-env layout)."""
+        """`_func_build_all_pairs` for env i_env alone (the per-env layout)."""
         self.overflow[i_env] = 0
         for i_p in range(self.capacity):
             self._func_all_pairs_particle(x, num_active, i_env, i_p)
@@ -125,8 +134,8 @@ class NeighbourGrid:
         if found > self.max_neighbours:
             ti.atomic_add(self.overflow[i_env], found - self.max_neighbours)
 
-    @ti.kernel
-    def _kernel_build_hashed(self, x: ti.template(), num_active: ti.template()):
+    @ti.func
+    def _func_build_hashed(self, x: ti.template(), num_active: ti.template()):
         """A counting sort by slot, every stage parallel within an env as well as over envs (a
         blocked prefix sum over the slots), then the neighbour scan of the 27 cells around each
         particle. Within a slot the particles stay in index order, as a serial sort leaves them."""

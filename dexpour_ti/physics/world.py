@@ -214,6 +214,10 @@ class World:
 
     @ti.kernel
     def _kernel_predict(self, alpha: float):
+        self._func_predict(alpha)
+
+    @ti.func
+    def _func_predict(self, alpha):
         for i_env in range(self.num_envs):
             self._func_predict_begin(i_env)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
@@ -355,6 +359,10 @@ class World:
 
     @ti.kernel
     def _kernel_mug_pass(self):
+        self._func_mug_pass()
+
+    @ti.func
+    def _func_mug_pass(self):
         """Serial per env, in a fixed order: the particles' impulses on the mug summed and applied, then
         the mug vs the static shapes."""
         for i_env in range(self.num_envs):
@@ -450,16 +458,59 @@ class World:
         one launch does what three did."""
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < self.num_active[i_env]:
-                self.x[i_env, i_p] += dx[i_env, i_p]
-                self.func_particle_statics(i_env, i_p)
-                if ti.static(self.has_mug):
-                    self.func_particle_mug(i_env, i_p)
+                self._func_particle_pass(i_env, i_p, dx[i_env, i_p])
             elif ti.static(self.has_mug):
-                self.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
-                self.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
+                self._func_clear_particle_impulse(i_env, i_p)
+
+    @ti.kernel
+    def _kernel_fluid_begin(self, alpha: float):
+        """With PBF, a substep's stages before the iterations in one launch: prediction, neighbour lists."""
+        self._func_predict(alpha)
+        self.grid.func_build(self.x, self.num_active)
+
+    @ti.kernel
+    def _kernel_fluid_iteration(self, scorr_scale: float):
+        """With PBF, one iteration in one launch: densities and lambdas (with the walls' share); the
+        correction fused with the particle pass; the mug's pass."""
+        self.pbf.func_density(self)
+        self._func_fluid_pass(scorr_scale)
+        if ti.static(self.has_mug):
+            self._func_mug_pass()
+
+    @ti.kernel
+    def _kernel_fluid_end(self):
+        """With PBF, a substep's velocities and viscosity in one launch."""
+        self._func_velocities()
+        self.func_viscosity()
+
+    @ti.func
+    def _func_fluid_pass(self, scorr_scale):
+        """`_kernel_particle_pass` with the PBF correction computed in the same pass (it reads lambdas and
+        the pairs' kernel values, no position; `PBFSolver.func_delta_particle`)."""
+        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+            if i_p < self.num_active[i_env]:
+                self._func_particle_pass(i_env, i_p, self.pbf.func_delta_particle(self.grid, i_env, i_p, scorr_scale))
+            elif ti.static(self.has_mug):
+                self._func_clear_particle_impulse(i_env, i_p)
+
+    @ti.func
+    def _func_particle_pass(self, i_env, i_p, dxi):
+        self.x[i_env, i_p] += dxi
+        self.func_particle_statics(i_env, i_p)
+        if ti.static(self.has_mug):
+            self.func_particle_mug(i_env, i_p)
+
+    @ti.func
+    def _func_clear_particle_impulse(self, i_env, i_p):
+        self.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
+        self.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
 
     @ti.kernel
     def _kernel_velocities(self):
+        self._func_velocities()
+
+    @ti.func
+    def _func_velocities(self):
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             self._func_velocity_particle(i_env, i_p)
         for i_env in range(self.num_envs):
@@ -533,8 +584,7 @@ class World:
         Jacobi, in the substep's iteration `iteration`; returns the correction field dx, applied by the
         particle pass."""
         if self.fluid_mode:
-            self.pbf.boundary_density(self)
-            self.pbf.solve_density(self.x, self.num_active, self.grid, self.h, iteration, apply=False)
+            self.pbf.solve_density(self, iteration)
             return self.pbf.dx
         self.proxy.solve_contacts(self.x, self.x_prev, self.num_active, self.grid, apply=False)
         return self.proxy.dx
@@ -563,6 +613,12 @@ class World:
         if self.fluid_mode and (self.cfg.fluid.xsph_c > 0 or self.cfg.fluid.wall_viscosity > 0):
             self.pbf.xsph(self.x, self.v, self.num_active, self.grid)
 
+    @ti.func
+    def func_viscosity(self):
+        """`viscosity`'s loops, for a caller's kernel to run among its own."""
+        if ti.static(self.fluid_mode and (self.cfg.fluid.xsph_c > 0 or self.cfg.fluid.wall_viscosity > 0)):
+            self.pbf.func_xsph(self.x, self.v, self.num_active, self.grid)
+
     def end_step(self) -> None:
         """Stage: mean static force on the mug, health check; the clock."""
         self._kernel_end_step(1.0 / (self.h * self.h * self.cfg.substeps))
@@ -572,6 +628,12 @@ class World:
         """Advance every env by ctrl_dt: the world alone (with the robot: RobotInWorld.step)."""
         self.begin_step()
         for k in range(self.cfg.substeps):
+            if self.fluid_mode:  # the same stages, fewer launches (the correction in the particle pass)
+                self._kernel_fluid_begin((k + 1) / self.cfg.substeps)
+                for i in range(self.iterations):
+                    self._kernel_fluid_iteration(self.pbf.scorr_scale(self.h, i))
+                self._kernel_fluid_end()
+                continue
             self.predict(k)
             self.build_neighbours()
             for i in range(self.iterations):

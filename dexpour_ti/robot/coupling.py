@@ -174,21 +174,26 @@ class RobotInWorld:
         return pushed
 
     @ti.kernel
-    def _kernel_iteration(self, dx: ti.template(), h: ti.f64, reuse: ti.i32, last: ti.i32):
-        """One pass of the iterations, one launch: the system factored where it is due (`_func_system_env`:
-        in the per-env layout the substep's first, and after stops met), then, unless `last` (the pass
-        after the last iteration), one iteration of the contacts after the liquid's correction dx and
-        where its impulses move the spheres."""
+    def _kernel_iteration(self, dx: ti.template(), h: ti.f64, reuse: ti.i32, last: ti.template(), pbf: ti.template(),
+                          scorr_scale: float):
+        """One pass of the iterations, one launch: with `pbf`, the liquid's densities, lambdas and
+        correction dx (`PBFSolver.solve_density`'s stages); the system factored where it is due
+        (`_func_system_env`: in the per-env layout the substep's first, and after stops met), then,
+        unless `last` (the pass after the last iteration), one iteration of the contacts after the
+        liquid's correction dx and where its impulses move the spheres."""
+        if ti.static(pbf):
+            self.world.pbf.func_density(self.world)
+            self.world.pbf.func_delta(self.world.num_active, self.world.grid, scorr_scale)
         if ti.static(self.contacts.per_env):
             for i_env in range(self.num_envs):
                 self._func_system_env(i_env, h, reuse)
-                if last == 0:
+                if ti.static(not last):
                     self.contacts.func_iterate_env(i_env, dx)
                     self._func_pending_env(i_env)
         else:
             for i_env in range(self.num_envs):
                 self._func_system_env(i_env, h, reuse)
-            if last == 0:
+            if ti.static(not last):  # (static: loops under a run-time `if` would run serially)
                 self.contacts.func_iterate(dx)
                 for i_env in range(self.num_envs):
                     self._func_pending_env(i_env)
@@ -484,11 +489,9 @@ class RobotInWorld:
         if not world.fluid_mode and world.grid.brute_force:  # (proxies: their all-pairs lists per env)
             self._kernel_substep(alpha, h, 1.0 / (h * h), reuse)
             return
-        self._kernel_substep_begin(alpha, h, reuse)
-        world.build_neighbours()
+        self._kernel_substep_begin(alpha, h, reuse)  # (with the neighbour lists)
         self._iterations(h, reuse)
-        self._kernel_substep_end(h, 1.0 / (h * h))
-        world.viscosity()
+        self._kernel_substep_end(h, 1.0 / (h * h))  # (with the viscosity)
 
     def _iterations(self, h: float, reuse: int) -> None:
         """The iterations with the liquid's own stages between them, then the pass that factors the
@@ -496,9 +499,13 @@ class RobotInWorld:
         world = self.world
         dx = None
         for i in range(world.iterations):
-            dx = world.solve_liquid(i)
-            self._kernel_iteration(dx, h, reuse, 0)
-        self._kernel_iteration(dx, h, reuse, 1)
+            if world.fluid_mode:  # the liquid's stages in the same launch
+                dx = world.pbf.dx
+                self._kernel_iteration(dx, h, reuse, False, True, world.pbf.scorr_scale(world.h, i))
+            else:
+                dx = world.solve_liquid(i)
+                self._kernel_iteration(dx, h, reuse, False, False, 0.0)
+        self._kernel_iteration(dx, h, reuse, True, False, 0.0)
 
     @ti.func
     def _func_substep_begin_env(self, i_env, alpha, h, reuse):
@@ -536,15 +543,19 @@ class RobotInWorld:
 
     @ti.kernel
     def _kernel_substep_begin(self, alpha: float, h: ti.f64, reuse: ti.i32):
-        """With PBF, the substep's stages before the neighbour grid, one loop over the envs."""
+        """With PBF, the substep's stages before the iterations, one loop over the envs, then the liquid's
+        neighbour lists."""
         for i_env in range(self.num_envs):
             self._func_substep_begin_env(i_env, alpha, h, reuse)
+        self.world.grid.func_build(self.world.x, self.world.num_active)
 
     @ti.kernel
     def _kernel_substep_end(self, h: ti.f64, inv_h2: ti.f64):
-        """With PBF, the substep's stages after the iterations but the viscosity, one loop over the envs."""
+        """With PBF, the substep's stages after the iterations, one loop over the envs, then the liquid's
+        viscosity."""
         for i_env in range(self.num_envs):
             self._func_substep_end_env(i_env, h, inv_h2)
+        self.world.func_viscosity()
 
     def _begin_step(self) -> None:
         """The step's records cleared; the drives' gravity feed-forward at the current pose (on the
