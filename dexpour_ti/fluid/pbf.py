@@ -138,10 +138,6 @@ class PBFSolver:
         self.boundary_grad_mug = ti.Vector.field(3, float, shape=(num_envs, self.capacity))  # the mug's part
         self.boundary_rho_static = ti.field(float, shape=(num_envs, self.capacity))  # the static walls' part
         self.dx_mug = ti.Vector.field(3, float, shape=(num_envs, self.capacity))  # displacement by the mug
-        # each listed pair's grad W_spiky and W_poly6 at this iteration's positions, kept from the lambda
-        # pass for the correction (the same values, not computed twice)
-        self.pair_grad = ti.Vector.field(3, float, shape=(num_envs, self.capacity, params.max_neighbours))
-        self.pair_w = ti.field(float, shape=(num_envs, self.capacity, params.max_neighbours))
         self.lam = ti.field(float, shape=(num_envs, self.capacity))
         self.density = ti.field(float, shape=(num_envs, self.capacity))
         self.dx = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
@@ -150,7 +146,7 @@ class PBFSolver:
 
     @ti.func
     def func_lambda_particle(self, x: ti.template(), grid: ti.template(), i_env, i_p):
-        """Particle i_p's density and lambda (Eq. 11), its pairs' kernel values kept for the correction."""
+        """Particle i_p's density and lambda (Eq. 11)."""
         h, m, rho0 = self.h, self.mass, self.rho0
         xi = x[i_env, i_p]
         rho = m * _poly6(0.0, h) + self.boundary_rho[i_env, i_p]
@@ -159,12 +155,8 @@ class PBFSolver:
         for k in range(grid.num_neighbours[i_env, i_p]):
             j = grid.neighbours[i_env, i_p, k]
             rij = xi - x[i_env, j]
-            w = _poly6(rij.norm_sqr(), h)
-            sg = _spiky_grad(rij, h)
-            self.pair_w[i_env, i_p, k] = w
-            self.pair_grad[i_env, i_p, k] = sg
-            rho += m * w
-            g = (m / rho0) * sg
+            rho += m * _poly6(rij.norm_sqr(), h)
+            g = (m / rho0) * _spiky_grad(rij, h)
             grad_i += g
             sum_sq += g.norm_sqr()
         self.density[i_env, i_p] = rho
@@ -172,20 +164,21 @@ class PBFSolver:
         self.lam[i_env, i_p] = -c / (sum_sq + grad_i.norm_sqr() + self.eps)
 
     @ti.func
-    def func_delta_particle(self, grid: ti.template(), i_env, i_p, scorr_scale):
-        """Particle i_p's Jacobi correction (Eqs. 12-14), capped at max_step, from the lambdas and the
-        pairs' kernel values of `func_lambda_particle` (it reads no position, so a caller may move the
-        particle in the same pass); the mug walls' share kept in dx_mug. Returns it."""
-        m, rho0 = self.mass, self.rho0
+    def func_delta_particle(self, x: ti.template(), grid: ti.template(), i_env, i_p, scorr_scale):
+        """Particle i_p's Jacobi correction (Eqs. 12-14), capped at max_step, from the lambdas; the mug
+        walls' share kept in dx_mug. Returns it."""
+        h, m, rho0 = self.h, self.mass, self.rho0
         k_corr = self.scorr_k * scorr_scale
+        xi = x[i_env, i_p]
         li = self.lam[i_env, i_p]
         d = ti.Vector.zero(float, 3)
         for k in range(grid.num_neighbours[i_env, i_p]):
             j = grid.neighbours[i_env, i_p, k]
+            rij = xi - x[i_env, j]
             s = li + self.lam[i_env, j]
             if k_corr > 0:
-                s -= k_corr * (self.pair_w[i_env, i_p, k] / self.w_dq) ** self.params.scorr_n
-            d += s * self.pair_grad[i_env, i_p, k]
+                s -= k_corr * (_poly6(rij.norm_sqr(), h) / self.w_dq) ** self.params.scorr_n
+            d += s * _spiky_grad(rij, h)
         d *= m / rho0
         d += li * self.boundary_grad[i_env, i_p]  # the walls push back
         n = d.norm()
@@ -210,15 +203,16 @@ class PBFSolver:
                 self.func_lambda_particle(world.x, world.grid, i_env, i_p)
 
     @ti.kernel
-    def _kernel_delta(self, num_active: ti.template(), grid: ti.template(), scorr_scale: float):
-        self.func_delta(num_active, grid, scorr_scale)
+    def _kernel_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template(), scorr_scale: float):
+        self.func_delta(x, num_active, grid, scorr_scale)
 
     @ti.func
-    def func_delta(self, num_active: ti.template(), grid: ti.template(), scorr_scale):
-        """Every particle's correction into dx."""
+    def func_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template(), scorr_scale):
+        """Every particle's correction into dx (Jacobi: from the positions as they are, moved by the caller
+        afterwards)."""
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
-                self.dx[i_env, i_p] = self.func_delta_particle(grid, i_env, i_p, scorr_scale)
+                self.dx[i_env, i_p] = self.func_delta_particle(x, grid, i_env, i_p, scorr_scale)
 
     @ti.func
     def wall(self, d, n):
@@ -308,7 +302,7 @@ class PBFSolver:
         artificial pressure enters in the first iteration only, scaled as a force by
         (dt / scorr_dt)^2 (FluidParams.scorr_k)."""
         self._kernel_density(world)
-        self._kernel_delta(world.num_active, world.grid, self.scorr_scale(world.h, iteration))
+        self._kernel_delta(world.x, world.num_active, world.grid, self.scorr_scale(world.h, iteration))
 
     def scorr_scale(self, dt: float, iteration: int) -> float:
         """The artificial pressure's scale in iteration `iteration` of a substep dt [s]: (dt / scorr_dt)^2

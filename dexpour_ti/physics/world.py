@@ -453,14 +453,22 @@ class World:
 
     @ti.kernel
     def _kernel_particle_pass(self, dx: ti.template()):
+        self._func_particle_pass(dx)
+
+    @ti.func
+    def _func_particle_pass(self, dx: ti.template()):
         """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction dx, the static shapes,
         the mug (two-way). Each stage reads only this particle and bodies that none of them moves, so
-        one launch does what three did."""
+        one loop does what three did."""
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < self.num_active[i_env]:
-                self._func_particle_pass(i_env, i_p, dx[i_env, i_p])
+                self.x[i_env, i_p] += dx[i_env, i_p]
+                self.func_particle_statics(i_env, i_p)
+                if ti.static(self.has_mug):
+                    self.func_particle_mug(i_env, i_p)
             elif ti.static(self.has_mug):
-                self._func_clear_particle_impulse(i_env, i_p)
+                self.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
+                self.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
 
     @ti.kernel
     def _kernel_fluid_begin(self, alpha: float):
@@ -470,10 +478,11 @@ class World:
 
     @ti.kernel
     def _kernel_fluid_iteration(self, scorr_scale: float):
-        """With PBF, one iteration in one launch: densities and lambdas (with the walls' share); the
-        correction fused with the particle pass; the mug's pass."""
+        """With PBF, one iteration in one launch: densities and lambdas (with the walls' share), the
+        correction, the particle pass, the mug's pass."""
         self.pbf.func_density(self)
-        self._func_fluid_pass(scorr_scale)
+        self.pbf.func_delta(self.x, self.num_active, self.grid, scorr_scale)
+        self._func_particle_pass(self.pbf.dx)
         if ti.static(self.has_mug):
             self._func_mug_pass()
 
@@ -482,28 +491,6 @@ class World:
         """With PBF, a substep's velocities and viscosity in one launch."""
         self._func_velocities()
         self.func_viscosity()
-
-    @ti.func
-    def _func_fluid_pass(self, scorr_scale):
-        """`_kernel_particle_pass` with the PBF correction computed in the same pass (it reads lambdas and
-        the pairs' kernel values, no position; `PBFSolver.func_delta_particle`)."""
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < self.num_active[i_env]:
-                self._func_particle_pass(i_env, i_p, self.pbf.func_delta_particle(self.grid, i_env, i_p, scorr_scale))
-            elif ti.static(self.has_mug):
-                self._func_clear_particle_impulse(i_env, i_p)
-
-    @ti.func
-    def _func_particle_pass(self, i_env, i_p, dxi):
-        self.x[i_env, i_p] += dxi
-        self.func_particle_statics(i_env, i_p)
-        if ti.static(self.has_mug):
-            self.func_particle_mug(i_env, i_p)
-
-    @ti.func
-    def _func_clear_particle_impulse(self, i_env, i_p):
-        self.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
-        self.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
 
     @ti.kernel
     def _kernel_velocities(self):
@@ -628,7 +615,7 @@ class World:
         """Advance every env by ctrl_dt: the world alone (with the robot: RobotInWorld.step)."""
         self.begin_step()
         for k in range(self.cfg.substeps):
-            if self.fluid_mode:  # the same stages, fewer launches (the correction in the particle pass)
+            if self.fluid_mode:  # the same stages in fewer launches
                 self._kernel_fluid_begin((k + 1) / self.cfg.substeps)
                 for i in range(self.iterations):
                     self._kernel_fluid_iteration(self.pbf.scorr_scale(self.h, i))

@@ -183,7 +183,7 @@ class RobotInWorld:
         liquid's correction dx and where its impulses move the spheres."""
         if ti.static(pbf):
             self.world.pbf.func_density(self.world)
-            self.world.pbf.func_delta(self.world.num_active, self.world.grid, scorr_scale)
+            self.world.pbf.func_delta(self.world.x, self.world.num_active, self.world.grid, scorr_scale)
         if ti.static(self.contacts.per_env):
             for i_env in range(self.num_envs):
                 self._func_system_env(i_env, h, reuse)
