@@ -11,7 +11,8 @@ cf. Akinci et al. 2012's boundary particles), so that particles at a wall are no
 the pressure reaches the wall: the liquid stands at its true height and pushes on its container.
 
 Normalisation (docs/physics.md): a particle's mass is m = rest_density * d^3; rho0 is the SPH sum at
-an interior lattice particle (so the initial lattice is at rest); eps and s_corr are scaled by
+an interior lattice particle times FluidParams.rest_density_scale (1.02: the density of a settled
+liquid, no lattice; the initial lattice, under it, is at rest); eps and s_corr are scaled by
 S0 = sum_k |grad_k C_i|^2 of an interior lattice particle, which makes them independent of units.
 """
 
