@@ -191,10 +191,6 @@ class PBFSolver:
         self.dx_mug[i_env, i_p] = scale * li * self.boundary_grad_mug[i_env, i_p]
         return scale * d
 
-    @ti.kernel
-    def _kernel_density(self, world: ti.template()):
-        self.func_density(world)
-
     @ti.func
     def func_density(self, world: ti.template()):
         """Per particle: the walls' share of its density, then its density and lambda."""
@@ -202,10 +198,6 @@ class PBFSolver:
             if i_p < world.num_active[i_env]:
                 self.func_boundary_particle(world, i_env, i_p)
                 self.func_lambda_particle(world.x, world.grid, i_env, i_p)
-
-    @ti.kernel
-    def _kernel_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template(), scorr_scale: float):
-        self.func_delta(x, num_active, grid, scorr_scale)
 
     @ti.func
     def func_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template(), scorr_scale):
@@ -295,15 +287,6 @@ class PBFSolver:
         self.boundary_rho[i_env, i_p] = rho
         self.boundary_rho_static[i_env, i_p] = rho - rho_mug
         self.boundary_grad[i_env, i_p] = grad
-
-    def solve_density(self, world, iteration: int) -> None:
-        """Iteration `iteration` of a substep of `world` (its positions x, counts, neighbour grid and
-        walls): the walls' share, densities and lambdas, then one Jacobi correction of the density
-        constraint into `dx` for the caller to add, fused with its own per-particle work. The
-        artificial pressure enters in the first iteration only, scaled as a force by
-        (dt / scorr_dt)^2 (FluidParams.scorr_k)."""
-        self._kernel_density(world)
-        self._kernel_delta(world.x, world.num_active, world.grid, self.scorr_scale(world.h, iteration))
 
     def scorr_scale(self, dt: float, iteration: int) -> float:
         """The artificial pressure's scale in iteration `iteration` of a substep dt [s]: (dt / scorr_dt)^2

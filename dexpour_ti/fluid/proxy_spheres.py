@@ -40,23 +40,11 @@ class ProxySphereSolver:
         self.omega = omega
         self.dx = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
 
-    @ti.kernel
-    def solve_contacts(self, x: ti.template(), x_prev: ti.template(), num_active: ti.template(),
-                       grid: ti.template(), apply: ti.template()):
-        """One Jacobi iteration of sphere-sphere contact and friction (positions x, in place; with
-        apply=False the correction is left in `dx` for the caller to add)."""
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            self.func_contacts_particle(x, x_prev, num_active, grid, i_env, i_p)
-        if ti.static(apply):
-            for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-                if i_p < num_active[i_env]:
-                    x[i_env, i_p] += self.dx[i_env, i_p]
-
     @ti.func
     def func_contacts_particle(self, x: ti.template(), x_prev: ti.template(), num_active: ti.template(),
                                grid: ti.template(), i_env, i_p):
-        """Particle i_p's correction of one Jacobi iteration, into dx (`solve_contacts`' body; the
-        per-env layout calls it for each particle of an env in turn)."""
+        """Particle i_p's correction of one Jacobi iteration of sphere-sphere contact and friction, into
+        dx (`World.solve_liquid` runs it over every particle; the per-env layout each env's in turn)."""
         d0 = 2.0 * self.radius
         if i_p < num_active[i_env]:
             acc = ti.Vector.zero(float, 3)

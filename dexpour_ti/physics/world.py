@@ -357,10 +357,6 @@ class World:
         self.p_imp_lin[i_env, i_p] = lin
         self.p_imp_ang[i_env, i_p] = ang
 
-    @ti.kernel
-    def _kernel_mug_pass(self):
-        self._func_mug_pass()
-
     @ti.func
     def _func_mug_pass(self):
         """Serial per env, in a fixed order: the particles' impulses on the mug summed and applied, then
@@ -451,10 +447,6 @@ class World:
         if acc.norm() > 0:
             self.mug_support[i_env] = acc.normalized()
 
-    @ti.kernel
-    def _kernel_particle_pass(self, dx: ti.template()):
-        self._func_particle_pass(dx)
-
     @ti.func
     def _func_particle_pass(self, dx: ti.template()):
         """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction dx, the static shapes,
@@ -471,24 +463,23 @@ class World:
                 self.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
 
     @ti.kernel
-    def _kernel_fluid_begin(self, alpha: float):
-        """With PBF, a substep's stages before the iterations in one launch: prediction, neighbour lists."""
+    def _kernel_substep_begin(self, alpha: float):
+        """`step`'s stages before the iterations in one launch: prediction, neighbour lists."""
         self._func_predict(alpha)
         self.grid.func_build(self.x, self.num_active)
 
     @ti.kernel
-    def _kernel_fluid_iteration(self, scorr_scale: float):
-        """With PBF, one iteration in one launch: densities and lambdas (with the walls' share), the
-        correction, the particle pass, the mug's pass."""
-        self.pbf.func_density(self)
-        self.pbf.func_delta(self.x, self.num_active, self.grid, scorr_scale)
-        self._func_particle_pass(self.pbf.dx)
+    def _kernel_iteration(self, scorr_scale: float):
+        """`step`'s iteration in one launch: the liquid's own constraint, the particle pass, the mug's
+        pass."""
+        self.func_solve_liquid(scorr_scale)
+        self._func_particle_pass(ti.static(self.liquid_dx()))
         if ti.static(self.has_mug):
             self._func_mug_pass()
 
     @ti.kernel
-    def _kernel_fluid_end(self):
-        """With PBF, a substep's velocities and viscosity in one launch."""
+    def _kernel_substep_end(self):
+        """`step`'s velocities and viscosity in one launch."""
         self._func_velocities()
         self.func_viscosity()
 
@@ -570,11 +561,32 @@ class World:
         """Stage: the liquid's own constraint (PBF density with the walls' share, or proxy contacts),
         Jacobi, in the substep's iteration `iteration`; returns the correction field dx, applied by the
         particle pass."""
-        if self.fluid_mode:
-            self.pbf.solve_density(self, iteration)
-            return self.pbf.dx
-        self.proxy.solve_contacts(self.x, self.x_prev, self.num_active, self.grid, apply=False)
-        return self.proxy.dx
+        self._kernel_solve_liquid(self.scorr_scale(iteration))
+        return self.liquid_dx()
+
+    def liquid_dx(self):
+        """The field the liquid's stage leaves its correction in."""
+        return self.pbf.dx if self.fluid_mode else self.proxy.dx
+
+    def scorr_scale(self, iteration: int) -> float:
+        """The PBF artificial pressure's scale in iteration `iteration` (`PBFSolver.scorr_scale`; 0 for
+        proxies)."""
+        return self.pbf.scorr_scale(self.h, iteration) if self.fluid_mode else 0.0
+
+    @ti.kernel
+    def _kernel_solve_liquid(self, scorr_scale: float):
+        self.func_solve_liquid(scorr_scale)
+
+    @ti.func
+    def func_solve_liquid(self, scorr_scale):
+        """`solve_liquid`'s parallel loops, for a caller's kernel to run among its own: with PBF the walls'
+        share, densities and lambdas, then the correction; with proxies their contacts."""
+        if ti.static(self.fluid_mode):
+            self.pbf.func_density(self)
+            self.pbf.func_delta(self.x, self.num_active, self.grid, scorr_scale)
+        else:
+            for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+                self.proxy.func_contacts_particle(self.x, self.x_prev, self.num_active, self.grid, i_env, i_p)
 
     @ti.func
     def func_neighbours_env(self, i_env):
@@ -615,19 +627,10 @@ class World:
         """Advance every env by ctrl_dt: the world alone (with the robot: RobotInWorld.step)."""
         self.begin_step()
         for k in range(self.cfg.substeps):
-            if self.fluid_mode:  # the same stages in fewer launches
-                self._kernel_fluid_begin((k + 1) / self.cfg.substeps)
-                for i in range(self.iterations):
-                    self._kernel_fluid_iteration(self.pbf.scorr_scale(self.h, i))
-                self._kernel_fluid_end()
-                continue
-            self.predict(k)
-            self.build_neighbours()
+            self._kernel_substep_begin((k + 1) / self.cfg.substeps)
             for i in range(self.iterations):
-                self._kernel_particle_pass(self.solve_liquid(i))
-                if self.has_mug:
-                    self._kernel_mug_pass()
-            self.velocities()
+                self._kernel_iteration(self.scorr_scale(i))
+            self._kernel_substep_end()
         self.end_step()
 
     # ================================================================== state in / out

@@ -174,16 +174,14 @@ class RobotInWorld:
         return pushed
 
     @ti.kernel
-    def _kernel_iteration(self, dx: ti.template(), h: ti.f64, reuse: ti.i32, last: ti.template(), pbf: ti.template(),
-                          scorr_scale: float):
-        """One pass of the iterations, one launch: with `pbf`, the liquid's densities, lambdas and
-        correction dx (`PBFSolver.solve_density`'s stages); the system factored where it is due
-        (`_func_system_env`: in the per-env layout the substep's first, and after stops met), then,
-        unless `last` (the pass after the last iteration), one iteration of the contacts after the
-        liquid's correction dx and where its impulses move the spheres."""
-        if ti.static(pbf):
-            self.world.pbf.func_density(self.world)
-            self.world.pbf.func_delta(self.world.x, self.world.num_active, self.world.grid, scorr_scale)
+    def _kernel_iteration(self, dx: ti.template(), h: ti.f64, reuse: ti.i32, last: ti.template(), scorr_scale: float):
+        """One pass of the iterations, one launch: unless `last` (the pass after the last iteration), the
+        liquid's own constraint into dx (`World.solve_liquid`'s loops); the system factored where it
+        is due (`_func_system_env`: in the per-env layout the substep's first, and after stops met);
+        then, unless `last`, one iteration of the contacts after the liquid's correction dx and where
+        its impulses move the spheres."""
+        if ti.static(not last):
+            self.world.func_solve_liquid(scorr_scale)
         if ti.static(self.contacts.per_env):
             for i_env in range(self.num_envs):
                 self._func_system_env(i_env, h, reuse)
@@ -497,15 +495,10 @@ class RobotInWorld:
         """The iterations with the liquid's own stages between them, then the pass that factors the
         system again where the last iteration met a stop."""
         world = self.world
-        dx = None
-        for i in range(world.iterations):
-            if world.fluid_mode:  # the liquid's stages in the same launch
-                dx = world.pbf.dx
-                self._kernel_iteration(dx, h, reuse, False, True, world.pbf.scorr_scale(world.h, i))
-            else:
-                dx = world.solve_liquid(i)
-                self._kernel_iteration(dx, h, reuse, False, False, 0.0)
-        self._kernel_iteration(dx, h, reuse, True, False, 0.0)
+        dx = world.liquid_dx()
+        for i in range(world.iterations):  # (the liquid's own stage in the same launch)
+            self._kernel_iteration(dx, h, reuse, False, world.scorr_scale(i))
+        self._kernel_iteration(dx, h, reuse, True, 0.0)
 
     @ti.func
     def _func_substep_begin_env(self, i_env, alpha, h, reuse):
