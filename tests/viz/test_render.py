@@ -160,7 +160,11 @@ def test_gymnasium_render_mode_rgb_array(setup):
     single.reset(seed=4)
     frame = single.render()
     assert frame.shape == (RES[1], RES[0], 3) and frame.dtype == np.uint8
-    assert np.array_equal(frame, r.render_env(single.unwrapped.vec, 0, "side"))
+    # the same scene drawn again: Vulkan's software rasteriser is not bitwise repeatable (one pixel
+    # in 76800 off by one grey level was seen), so the frames agree to the rasteriser's noise
+    again = r.render_env(single.unwrapped.vec, 0, "side")
+    off = np.abs(frame.astype(int) - again.astype(int)).max(axis=-1)
+    assert (off > 0).mean() < 1e-3 and off.max() <= 8, f"{(off > 0).sum()} pixels differ, by up to {off.max()}"
     assert render.colour_mask(frame, render.MUG_COLOUR).sum() > 50
     vec = gym.make_vec("DexPour-v0", num_envs=2, render_mode="rgb_array", render_resolution=RES, liquid=env.cfg.liquid)
     vec.reset(seed=5)
