@@ -6,6 +6,9 @@ over envs: atomic counts, a blocked prefix sum, a scatter, then each slot put in
 orders the particles by slot, so that the neighbour lists, and every sum over them, come out in the
 same order on every run: the simulation is deterministic.
 A hash collision brings foreign cells' particles into a slot; they are rejected by comparing cells.
+The scan then walks the particles in slot order, in blocks: one cell's particles follow one another and
+share the candidates gathered once from its 27 cells, each candidate tested without a branch (the
+lists, in the same order, are those of a scan particle by particle).
 When a particle has more than `max_neighbours` neighbours, the extra ones are counted in
 `overflow[env]` (and reported by the world) rather than silently dropped.
 
@@ -20,6 +23,11 @@ BRUTE_FORCE_MAX = 96
 """Capacities up to this use the all-pairs search."""
 SCAN_CHUNK = 128
 """Slots per block of the prefix sum (a power of two, as the table size is)."""
+SCAN_BLOCK = 64
+"""Particles per block of the neighbour scan (slot order: one cell's particles follow one another)."""
+MAX_CANDIDATES = 256
+"""Candidates of one cell (the particles of its 27 cells) kept for the next particles of that cell; a
+cell with more is scanned particle by particle."""
 
 
 def _next_pow2(n: int) -> int:
@@ -73,6 +81,8 @@ class NeighbourGrid:
         self.sorted_key = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.sorted_pos = ti.Vector.field(3, ti.f32, shape=(num_envs, self.capacity))
         self.slot = ti.field(ti.i32, shape=(num_envs, self.capacity))
+        self.num_blocks = -(-self.capacity // SCAN_BLOCK)
+        self.candidates = ti.field(ti.i32, shape=(num_envs, self.num_blocks, MAX_CANDIDATES))
         self.num_neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity, max_neighbours))
         self.overflow = ti.field(ti.i32, shape=num_envs)
@@ -116,16 +126,17 @@ class NeighbourGrid:
             found = 0
             xi = x[i_env, i_p]
             for j in range(num_active[i_env]):
-                if j != i_p and (x[i_env, j] - xi).norm_sqr() < r2:
-                    found = self._func_add(i_env, i_p, j, found)
+                found = self._func_offer(i_env, i_p, j, j != i_p and (x[i_env, j] - xi).norm_sqr() < r2, found)
             self._func_close(i_env, i_p, found)
 
     @ti.func
-    def _func_add(self, i_env, i_p, j, found):
-        """Neighbour number `found` of particle i_p is j: kept if the list has room. Returns found + 1."""
+    def _func_offer(self, i_env, i_p, j, near, found):
+        """Candidate j for particle i_p's list, `found` neighbours so far: written at the list's end while
+        it has room, kept (found + 1) if `near`. Branch-free on `near`: a test that fails most of the time
+        at random costs a mispredicted branch each. Returns the new count."""
         if found < self.max_neighbours:
             self.neighbours[i_env, i_p, found] = j
-        return found + 1
+        return found + ti.select(near, 1, 0)
 
     @ti.func
     def _func_close(self, i_env, i_p, found):
@@ -190,19 +201,52 @@ class NeighbourGrid:
                 self.sorted_key[i_env, k] = _pack(self.cell[i_env, i_p])
                 self.sorted_pos[i_env, k] = x[i_env, i_p]
         r2 = self.cell_size * self.cell_size
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < num_active[i_env]:
-                found = 0
+        for i_env, i_b in ti.ndrange(self.num_envs, self.num_blocks):  # the scan, block by block:
+            lo = i_b * SCAN_BLOCK
+            cached = -1  # the block's particles in slot order; one cell's 27-cell candidates
+            num_cand = 0  # (slot-sorted positions, in scan order) serve all its particles
+            for i_s in range(lo, ti.min(lo + SCAN_BLOCK, num_active[i_env])):
+                i_p = self.sorted_index[i_env, i_s]
+                xi = self.sorted_pos[i_env, i_s]
+                key0 = self.sorted_key[i_env, i_s]
                 c0 = self.cell[i_env, i_p]
-                xi = x[i_env, i_p]
-                for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
-                    c = c0 + off
-                    s = _hash(c, mask)
-                    key = _pack(c)
-                    for k in range(self.slot_start[i_env, s], self.slot_start[i_env, s] + self.slot_count[i_env, s]):
-                        if self.sorted_key[i_env, k] == key:
-                            if (self.sorted_pos[i_env, k] - xi).norm_sqr() < r2:
-                                j = self.sorted_index[i_env, k]
-                                if j != i_p:
-                                    found = self._func_add(i_env, i_p, j, found)
+                if key0 != cached:
+                    num_cand = self._func_gather(i_env, i_b, c0, mask)
+                    cached = key0
+                found = 0
+                if num_cand <= MAX_CANDIDATES:
+                    for m in range(num_cand):
+                        found = self._func_offer_sorted(i_env, i_p, xi, self.candidates[i_env, i_b, m], r2, found)
+                else:  # a crowded cell: each particle scans the 27 cells itself
+                    for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
+                        c = c0 + off
+                        s = _hash(c, mask)
+                        key = _pack(c)
+                        start = self.slot_start[i_env, s]
+                        for k in range(start, start + self.slot_count[i_env, s]):
+                            if self.sorted_key[i_env, k] == key:
+                                found = self._func_offer_sorted(i_env, i_p, xi, k, r2, found)
                 self._func_close(i_env, i_p, found)
+
+    @ti.func
+    def _func_offer_sorted(self, i_env, i_p, xi, k, r2, found):
+        """The particle at slot-sorted position k offered to particle i_p's list (at xi)."""
+        j = self.sorted_index[i_env, k]
+        return self._func_offer(i_env, i_p, j, j != i_p and (self.sorted_pos[i_env, k] - xi).norm_sqr() < r2, found)
+
+    @ti.func
+    def _func_gather(self, i_env, i_b, c0, mask):
+        """The slot-sorted indices of the particles in the 27 cells around cell c0, in scan order (cell by
+        cell, each slot in order, other cells' particles rejected by key), into block i_b's candidates.
+        Returns their count (more than MAX_CANDIDATES: only that many kept)."""
+        n = 0
+        for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
+            c = c0 + off
+            s = _hash(c, mask)
+            key = _pack(c)
+            for k in range(self.slot_start[i_env, s], self.slot_start[i_env, s] + self.slot_count[i_env, s]):
+                if self.sorted_key[i_env, k] == key:
+                    if n < MAX_CANDIDATES:
+                        self.candidates[i_env, i_b, n] = k
+                    n += 1
+        return n

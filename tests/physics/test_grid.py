@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from dexpour_ti.physics.grid import BRUTE_FORCE_MAX, NeighbourGrid
+from dexpour_ti.physics.grid import BRUTE_FORCE_MAX, MAX_CANDIDATES, NeighbourGrid
 
 
 def _run(points: np.ndarray, cell: float, max_nb: int):
@@ -37,6 +37,21 @@ def test_neighbour_lists_equal_brute_force(num):
         for i in range(num):
             ref = set(np.flatnonzero((d[i] < cell) & (np.arange(num) != i)))
             assert set(lists[b, i, : counts[b, i]]) == ref
+
+
+def test_crowded_cells_are_scanned_particle_by_particle():
+    """Cells whose 27-cell neighbourhood holds more than MAX_CANDIDATES particles (here every cell: 400
+    particles within two cells) take the per-particle scan: the lists still equal the reference."""
+    rng = np.random.default_rng(5)
+    cell, num = 0.012, 400
+    pts = rng.uniform(0.0, 1.5 * cell, size=(1, num, 3)) + np.array([0.2, 0.1, 0.3])
+    assert num > MAX_CANDIDATES
+    grid = _run(pts, cell, num)
+    counts, lists = grid.num_neighbours.to_numpy(), grid.neighbours.to_numpy()
+    assert grid.overflow.to_numpy().tolist() == [0]
+    d = np.linalg.norm(pts[0, :, None] - pts[0, None], axis=2)
+    for i in range(num):
+        assert set(lists[0, i, : counts[0, i]]) == set(np.flatnonzero((d[i] < cell) & (np.arange(num) != i)))
 
 
 def test_overflow_is_counted_per_env():
