@@ -10,6 +10,9 @@ CPU seconds per wall second over the launches). With --taichi-default-loops Taic
 stays on (`make_cpu_multithreading_loop`: each loop cut into one block per thread of at least 512
 iterations), and the `envs` loop runs on one core whatever its length; the project turns the pass off
 (`dexpour_ti.backend.cpu_options`).
+round_trip: a kernel of ROUND_TRIP_LOOPS top-level loops in a row, each adding 1 to `items` numbers (1 or
+one env's 8000-odd particles), `us_per_loop` its wall time per loop: what every stage of a step pays to
+go through the pool (hand the loop to the workers, wake them, wait for the last), whatever its work.
 """
 
 import os
@@ -26,6 +29,8 @@ from dexpour_ti import backend, cli
 WORK = (10, 30, 100, 300, 1000)
 """Inner steps per item: from a fraction of a millisecond per launch to about fifty."""
 ENVS, ITEMS = 256, 32
+ROUND_TRIP_LOOPS = 16
+ROUND_TRIP_ITEMS = (1, 8192)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -76,7 +81,25 @@ def main(argv: list[str] | None = None) -> None:
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             rows.append({"loop": loop, "work": steps, "ms_per_launch": round(1e3 * wall / args.launches, 3),
                          "cores_busy": round(cpu / wall, 2)})
-    emit({"backend": args.backend, "threads": os.cpu_count(), "launches": args.launches,
+    y = ti.field(ti.f32, shape=max(ROUND_TRIP_ITEMS))
+
+    @ti.kernel
+    def loops(n: ti.i32):
+        for _ in ti.static(range(ROUND_TRIP_LOOPS)):
+            for i in range(n):
+                y[i] += 1.0
+
+    round_trip = []
+    for n in ROUND_TRIP_ITEMS:
+        loops(n)
+        ti.sync()
+        t0 = time.perf_counter()
+        for _ in range(10 * args.launches):
+            loops(n)
+        ti.sync()
+        wall = time.perf_counter() - t0
+        round_trip.append({"items": n, "us_per_loop": round(1e6 * wall / (10 * args.launches * ROUND_TRIP_LOOPS), 1)})
+    emit({"round_trip": round_trip, "backend": args.backend, "threads": os.cpu_count(), "launches": args.launches,
           "taichi_default_loops": args.taichi_default_loops,
           "make_cpu_multithreading_loop": bool(impl.current_cfg().make_cpu_multithreading_loop), "rows": rows},
          args.json)
