@@ -25,6 +25,9 @@ SCAN_CHUNK = 128
 """Slots per block of the prefix sum (a power of two, as the table size is)."""
 SCAN_BLOCK = 64
 """Particles per block of the neighbour scan (slot order: one cell's particles follow one another)."""
+SCAN_POOL_BLOCKS = 2
+"""Scan blocks per hand-out of the CPU thread pool (its default, 32, would give one env of 8000 particles
+four hand-outs for two threads)."""
 MAX_CANDIDATES = 256
 """Candidates of one cell (the particles of its 27 cells) kept for the next particles of that cell; a
 cell with more is scanned particle by particle."""
@@ -201,6 +204,7 @@ class NeighbourGrid:
                 self.sorted_key[i_env, k] = _pack(self.cell[i_env, i_p])
                 self.sorted_pos[i_env, k] = x[i_env, i_p]
         r2 = self.cell_size * self.cell_size
+        ti.loop_config(block_dim=SCAN_POOL_BLOCKS)
         for i_env, i_b in ti.ndrange(self.num_envs, self.num_blocks):  # the scan, block by block:
             lo = i_b * SCAN_BLOCK
             cached = -1  # the block's particles in slot order; one cell's 27-cell candidates
