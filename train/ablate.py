@@ -69,7 +69,10 @@ def run_one(spec: dict) -> dict:
     run = Path(spec["run_dir"])
     result = run / "result.json"
     if result.is_file():
-        return json.loads(result.read_text())
+        row = json.loads(result.read_text())
+        if row.get("mean_iteration_s") is None and (run / "progress.csv").is_file():  # (a run older than summary.json)
+            row.update({k: v for k, v in run_cost(run).items() if row.get(k) is None})
+        return row
     row = {"config": spec["config"], "seed": spec["seed"]}
     py, log = spec["python"], run.parent / f"seed_{spec['seed']}.log"
     run.parent.mkdir(parents=True, exist_ok=True)
@@ -96,14 +99,25 @@ def run_one(spec: dict) -> dict:
     with open(run / "progress.csv") as f:
         iterations = sum(1 for _ in csv.DictReader(f))
     trained = json.loads((run / "trained.json").read_text())
-    summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
     row.update({k: res.get(k) for k in METRICS}, train_wall_s=trained["wall_s"], iterations=iterations,
-               mean_episode_steps=res.get("mean_episode_steps"), policy=policy.name,
-               **{k: summary.get(k) for k in COST[1:]})
+               mean_episode_steps=res.get("mean_episode_steps"), policy=policy.name, **run_cost(run))
     tmp = result.with_suffix(".tmp")
     tmp.write_text(json.dumps(row, indent=1))
     tmp.rename(result)
     return row
+
+
+def run_cost(run: Path) -> dict:
+    """What training run `run` cost (COST but the steps): its summary.json (train/ppo.py), or for a run
+    without one the mean time per iteration from progress.csv, the first (which compiles) left out, as
+    summary.json has it; what only summary.json knows (peak memory, particles) is then None."""
+    if (run / "summary.json").is_file():
+        summary = json.loads((run / "summary.json").read_text())
+        return {k: summary.get(k) for k in COST[1:]}
+    with open(run / "progress.csv") as f:
+        iter_s = [float(r["iter_s"]) for r in csv.DictReader(f)][1:]
+    return {"mean_iteration_s": round(sum(iter_s) / len(iter_s), 3) if iter_s else None,
+            "peak_rss_mb": None, "particles_per_env": None}
 
 
 # ---------------------------------------------------------------- the table

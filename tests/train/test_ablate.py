@@ -28,6 +28,15 @@ def test_bad_configuration_is_refused_before_anything_starts(tmp_path):
     assert not out.exists()
 
 
+def test_run_cost_without_summary_comes_from_progress(tmp_path):
+    """A run without summary.json (trained before it existed): its time per iteration from progress.csv,
+    the first iteration (compiling) left out; with summary.json, summary.json's numbers."""
+    (tmp_path / "progress.csv").write_text("iteration,iter_s\n1,9.0\n2,1.0\n3,2.0\n")
+    assert ablate.run_cost(tmp_path) == {"mean_iteration_s": 1.5, "peak_rss_mb": None, "particles_per_env": None}
+    (tmp_path / "summary.json").write_text('{"mean_iteration_s": 1.25, "peak_rss_mb": 600.0, "particles_per_env": 32}')
+    assert ablate.run_cost(tmp_path) == {"mean_iteration_s": 1.25, "peak_rss_mb": 600.0, "particles_per_env": 32}
+
+
 @pytest.mark.slow
 def test_sweep_makes_the_table_and_resumes(tmp_path):
     out = tmp_path / "abl"
