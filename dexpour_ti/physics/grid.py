@@ -6,9 +6,10 @@ over envs: atomic counts, a blocked prefix sum, a scatter, then each slot put in
 orders the particles by slot, so that the neighbour lists, and every sum over them, come out in the
 same order on every run: the simulation is deterministic.
 A hash collision brings foreign cells' particles into a slot; they are rejected by comparing cells.
-The scan then walks the particles in slot order, in blocks: one cell's particles follow one another and
-share the candidates gathered once from its 27 cells, each candidate tested without a branch (the
-lists, in the same order, are those of a scan particle by particle).
+On the CPU the scan then walks the particles in slot order, in blocks: one cell's particles follow one
+another and share the candidates gathered once from its 27 cells, each candidate tested without a
+branch. On a GPU each particle's thread scans its 27 cells itself. The lists, in the same order, are
+those of a scan particle by particle.
 When a particle has more than `max_neighbours` neighbours, the extra ones are counted in
 `overflow[env]` (and reported by the world) rather than silently dropped.
 
@@ -63,9 +64,16 @@ class NeighbourGrid:
         capacity: particles per env.
         cell_size: grid cell edge [m]; neighbours are pairs closer than this.
         max_neighbours: neighbour list capacity per particle.
+        shared_scan: the hashed scan in blocks, a cell's candidates shared by its particles (default:
+            on the CPU); otherwise one thread per particle scans its 27 cells (a GPU's many threads).
+            The lists are the same.
     """
 
-    def __init__(self, num_envs: int, capacity: int, cell_size: float, max_neighbours: int) -> None:
+    def __init__(self, num_envs: int, capacity: int, cell_size: float, max_neighbours: int,
+                 shared_scan: bool | None = None) -> None:
+        if shared_scan is None:
+            shared_scan = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+        self.shared_scan = shared_scan
         self.num_envs = num_envs
         self.capacity = max(capacity, 1)
         self.cell_size = cell_size
@@ -84,8 +92,8 @@ class NeighbourGrid:
         self.sorted_key = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.sorted_pos = ti.Vector.field(3, ti.f32, shape=(num_envs, self.capacity))
         self.slot = ti.field(ti.i32, shape=(num_envs, self.capacity))
-        self.num_blocks = -(-self.capacity // SCAN_BLOCK)
-        self.candidates = ti.field(ti.i32, shape=(num_envs, self.num_blocks, MAX_CANDIDATES))
+        self.num_blocks = -(-self.capacity // SCAN_BLOCK) if shared_scan else 1
+        self.candidates = ti.field(ti.i32, shape=(num_envs, self.num_blocks, MAX_CANDIDATES if shared_scan else 1))
         self.num_neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity, max_neighbours))
         self.overflow = ti.field(ti.i32, shape=num_envs)
@@ -204,33 +212,45 @@ class NeighbourGrid:
                 self.sorted_key[i_env, k] = _pack(self.cell[i_env, i_p])
                 self.sorted_pos[i_env, k] = x[i_env, i_p]
         r2 = self.cell_size * self.cell_size
-        ti.loop_config(block_dim=SCAN_POOL_BLOCKS)
-        for i_env, i_b in ti.ndrange(self.num_envs, self.num_blocks):  # the scan, block by block:
-            lo = i_b * SCAN_BLOCK
-            cached = -1  # the block's particles in slot order; one cell's 27-cell candidates
-            num_cand = 0  # (slot-sorted positions, in scan order) serve all its particles
-            for i_s in range(lo, ti.min(lo + SCAN_BLOCK, num_active[i_env])):
-                i_p = self.sorted_index[i_env, i_s]
-                xi = self.sorted_pos[i_env, i_s]
-                key0 = self.sorted_key[i_env, i_s]
-                c0 = self.cell[i_env, i_p]
-                if key0 != cached:
-                    num_cand = self._func_gather(i_env, i_b, c0, mask)
-                    cached = key0
-                found = 0
-                if num_cand <= MAX_CANDIDATES:
-                    for m in range(num_cand):
-                        found = self._func_offer_sorted(i_env, i_p, xi, self.candidates[i_env, i_b, m], r2, found)
-                else:  # a crowded cell: each particle scans the 27 cells itself
-                    for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
-                        c = c0 + off
-                        s = _hash(c, mask)
-                        key = _pack(c)
-                        start = self.slot_start[i_env, s]
-                        for k in range(start, start + self.slot_count[i_env, s]):
-                            if self.sorted_key[i_env, k] == key:
-                                found = self._func_offer_sorted(i_env, i_p, xi, k, r2, found)
-                self._func_close(i_env, i_p, found)
+        if ti.static(self.shared_scan):
+            ti.loop_config(block_dim=SCAN_POOL_BLOCKS)
+            for i_env, i_b in ti.ndrange(self.num_envs, self.num_blocks):  # the scan, block by block:
+                lo = i_b * SCAN_BLOCK
+                cached = -1  # the block's particles in slot order; one cell's 27-cell candidates
+                num_cand = 0  # (slot-sorted positions, in scan order) serve all its particles
+                for i_s in range(lo, ti.min(lo + SCAN_BLOCK, num_active[i_env])):
+                    i_p = self.sorted_index[i_env, i_s]
+                    xi = self.sorted_pos[i_env, i_s]
+                    key0 = self.sorted_key[i_env, i_s]
+                    if key0 != cached:
+                        num_cand = self._func_gather(i_env, i_b, self.cell[i_env, i_p], mask)
+                        cached = key0
+                    found = 0
+                    if num_cand <= MAX_CANDIDATES:
+                        for m in range(num_cand):
+                            found = self._func_offer_sorted(i_env, i_p, xi, self.candidates[i_env, i_b, m], r2, found)
+                    else:  # a crowded cell: each particle scans the 27 cells itself
+                        found = self._func_scan(i_env, i_p, xi, mask, r2)
+                    self._func_close(i_env, i_p, found)
+        else:
+            for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
+                if i_p < num_active[i_env]:
+                    self._func_close(i_env, i_p, self._func_scan(i_env, i_p, x[i_env, i_p], mask, r2))
+
+    @ti.func
+    def _func_scan(self, i_env, i_p, xi, mask, r2):
+        """Particle i_p's neighbours in the 27 cells around its own, into its list. Returns their count."""
+        found = 0
+        c0 = self.cell[i_env, i_p]
+        for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
+            c = c0 + off
+            s = _hash(c, mask)
+            key = _pack(c)
+            start = self.slot_start[i_env, s]
+            for k in range(start, start + self.slot_count[i_env, s]):
+                if self.sorted_key[i_env, k] == key:
+                    found = self._func_offer_sorted(i_env, i_p, xi, k, r2, found)
+        return found
 
     @ti.func
     def _func_offer_sorted(self, i_env, i_p, xi, k, r2, found):

@@ -10,9 +10,9 @@ import taichi as ti
 from dexpour_ti.physics.grid import BRUTE_FORCE_MAX, MAX_CANDIDATES, NeighbourGrid
 
 
-def _run(points: np.ndarray, cell: float, max_nb: int):
+def _run(points: np.ndarray, cell: float, max_nb: int, shared_scan: bool | None = None):
     B, N, _ = points.shape
-    grid = NeighbourGrid(B, N, cell, max_nb)
+    grid = NeighbourGrid(B, N, cell, max_nb, shared_scan=shared_scan)
     x = ti.Vector.field(3, ti.f32, shape=(B, N))
     n = ti.field(ti.i32, shape=B)
     x.from_numpy(points.astype(np.float32))
@@ -52,6 +52,20 @@ def test_crowded_cells_are_scanned_particle_by_particle():
     d = np.linalg.norm(pts[0, :, None] - pts[0, None], axis=2)
     for i in range(num):
         assert set(lists[0, i, : counts[0, i]]) == set(np.flatnonzero((d[i] < cell) & (np.arange(num) != i)))
+
+
+def test_shared_scan_gives_the_per_particle_lists_in_their_order():
+    """The CPU's scan (blocks, a cell's candidates shared) and the GPU's (a thread per particle) give the
+    same lists, entry by entry: every sum over them runs in the same order on either backend."""
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(-0.04, 0.04, size=(2, 900, 3)) + np.array([0.3, 0.0, 0.2])
+    shared, single = _run(pts, 0.01, 64, True), _run(pts, 0.01, 64, False)
+    counts = shared.num_neighbours.to_numpy()
+    assert counts.mean() > 4 and np.array_equal(counts, single.num_neighbours.to_numpy())
+    a, b = shared.neighbours.to_numpy(), single.neighbours.to_numpy()
+    for e in range(2):
+        for i in range(900):
+            assert np.array_equal(a[e, i, : counts[e, i]], b[e, i, : counts[e, i]])
 
 
 def test_overflow_is_counted_per_env():
