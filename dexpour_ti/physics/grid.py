@@ -64,9 +64,9 @@ class NeighbourGrid:
         capacity: particles per env.
         cell_size: grid cell edge [m]; neighbours are pairs closer than this.
         max_neighbours: neighbour list capacity per particle.
-        shared_scan: the hashed scan in blocks, a cell's candidates shared by its particles (default:
-            on the CPU); otherwise one thread per particle scans its 27 cells (a GPU's many threads).
-            The lists are the same.
+        shared_scan: the hashed scan in blocks, a cell's candidates shared by its particles, each offered
+            without a branch (default: on the CPU); otherwise one thread per particle scans its 27 cells
+            and stores only its neighbours (a GPU's many threads). The lists are the same.
     """
 
     def __init__(self, num_envs: int, capacity: int, cell_size: float, max_neighbours: int,
@@ -142,10 +142,13 @@ class NeighbourGrid:
 
     @ti.func
     def _func_offer(self, i_env, i_p, j, near, found):
-        """Candidate j for particle i_p's list, `found` neighbours so far: written at the list's end while
-        it has room, kept (found + 1) if `near`. Branch-free on `near`: a test that fails most of the time
-        at random costs a mispredicted branch each. Returns the new count."""
-        if found < self.max_neighbours:
+        """Candidate j for particle i_p's list, `found` neighbours so far: kept (found + 1) if `near`, while
+        the list has room. On the CPU branch-free on `near` (written at the list's end either way): a test
+        that fails most of the time at random costs a mispredicted branch each. Returns the new count."""
+        if ti.static(self.shared_scan):
+            if found < self.max_neighbours:
+                self.neighbours[i_env, i_p, found] = j
+        elif near and found < self.max_neighbours:  # (a GPU: no stores for the candidates dropped)
             self.neighbours[i_env, i_p, found] = j
         return found + ti.select(near, 1, 0)
 
