@@ -246,14 +246,19 @@ class NeighbourGrid:
         found = 0
         c0 = self.cell[i_env, i_p]
         for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
-            c = c0 + off
-            s = _hash(c, mask)
-            key = _pack(c)
-            start = self.slot_start[i_env, s]
-            for k in range(start, start + self.slot_count[i_env, s]):
+            start, end, key = self._func_slot_range(i_env, c0 + off, mask)
+            for k in range(start, end):
                 if self.sorted_key[i_env, k] == key:
                     found = self._func_offer_sorted(i_env, i_p, xi, k, r2, found)
         return found
+
+    @ti.func
+    def _func_slot_range(self, i_env, c, mask):
+        """Cell c's slot: its range [start, end) in the slot-sorted arrays, and the key that c's own
+        particles carry there (a collision's other cells carry theirs)."""
+        s = _hash(c, mask)
+        start = self.slot_start[i_env, s]
+        return start, start + self.slot_count[i_env, s], _pack(c)
 
     @ti.func
     def _func_offer_sorted(self, i_env, i_p, xi, k, r2, found):
@@ -268,10 +273,8 @@ class NeighbourGrid:
         Returns their count (more than MAX_CANDIDATES: only that many kept)."""
         n = 0
         for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
-            c = c0 + off
-            s = _hash(c, mask)
-            key = _pack(c)
-            for k in range(self.slot_start[i_env, s], self.slot_start[i_env, s] + self.slot_count[i_env, s]):
+            start, end, key = self._func_slot_range(i_env, c0 + off, mask)
+            for k in range(start, end):
                 if self.sorted_key[i_env, k] == key:
                     if n < MAX_CANDIDATES:
                         self.candidates[i_env, i_b, n] = k
