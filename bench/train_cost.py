@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -33,8 +34,11 @@ CONFIGS = {
 }
 
 
-def worker(name: str, num_envs: int, iterations: int, backend: str, device: str = "cpu") -> dict:
-    """Time PPO iterations of one configuration in this process."""
+def worker(name: str, num_envs: int, iterations: int, backend: str, device: str = "cpu", *,
+           action_mode: str = "joint", barrier: Path | None = None, barrier_count: int = 1) -> dict:
+    """Time PPO iterations of one configuration in this process. With `barrier`, the timed iterations
+    start once `barrier_count` workers have warmed up (each leaves a file in that folder), so that
+    workers run at once are timed over the same span."""
     from dexpour_ti.backend import init_backend
     from dexpour_ti.physics import scene
     from dexpour_ti.physics.config import Liquid
@@ -49,7 +53,8 @@ def worker(name: str, num_envs: int, iterations: int, backend: str, device: str 
     if c["liquid"] == "fluid":
         mug = scene.MugGeometry()
         kw["particle_spacing"] = c.get("spacing") or scene.spacing_for_count(mug, 0.7, c["particles"])
-    base = TaskConfig(num_envs=num_envs, liquid=Liquid[c["liquid"].upper()], fill=0.7, num_spheres=32, seed=0, **kw)
+    base = TaskConfig(num_envs=num_envs, liquid=Liquid[c["liquid"].upper()], fill=0.7, num_spheres=32, seed=0,
+                      action_mode=action_mode, **kw)
     cfg = ablation("full", base)  # no curriculum: 32 spheres throughout
     env = DexPourVecEnv(cfg)
     p = preset("cpu")
@@ -58,13 +63,17 @@ def worker(name: str, num_envs: int, iterations: int, backend: str, device: str 
     t0 = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
     warm = time.perf_counter() - t0
+    if barrier is not None:
+        (barrier / f"ready_{os.getpid()}").touch()
+        while len(list(barrier.glob("ready_*"))) < barrier_count:
+            time.sleep(0.05)
     times = []
     for _ in range(iterations):
         t0 = time.perf_counter()
         model.learn(steps, reset_num_timesteps=False)
         times.append(time.perf_counter() - t0)
     particles = int(env.world.num_active_particles().max())
-    return {"config": name, "liquid": c["liquid"], "particles_per_env": particles,
+    return {"config": name, "action_mode": action_mode, "liquid": c["liquid"], "particles_per_env": particles,
             "particle_spacing_m": kw.get("particle_spacing"), "num_envs": num_envs,
             "torch_device": device, "samples_per_iteration": steps, "warmup_s": warm, "iteration_s": times,
             "mean_iteration_s": sum(times) / len(times), "samples_per_s": steps * len(times) / sum(times),

@@ -17,6 +17,7 @@ SCRIPTS = {
     "train/eval.py": ("backend", "liquid", "seed", "json", "device"),
     "train/ablate.py": ("backend", "seed"),
     "train/export.py": ("device",),
+    "train/table3.py": (),
     "viz/render.py": ("backend", "liquid", "seed"),
     "viz/pour_demo.py": ("backend", "liquid", "seed"),
     "viz/grasp_demo.py": ("backend", "liquid"),
@@ -29,6 +30,7 @@ SCRIPTS = {
     "bench/kinematics.py": ("backend", "json"),
     "bench/train_cost.py": ("backend", "json", "device"),
     "bench/thread_pool.py": ("backend", "json"),
+    "bench/sweep_packing.py": ("backend", "json"),
 }
 BAD = {"backend": "taichi-gpu", "liquid": "water", "seed": "five", "device": "tpu"}
 #: positional arguments a script needs before its options are looked at
@@ -75,7 +77,9 @@ def test_help_names_the_shared_flags_and_every_default(script, capsys):
                                          ("bench/robustness.py", ["--steps", "-3"]),
                                          ("train/eval.py", ["--fills", "0.3,1.5"]),
                                          ("train/ppo.py", ["--fill", "0"]),
-                                         ("bench/train_cost.py", ["--configs", "proxy_32,bogus"])])
+                                         ("bench/train_cost.py", ["--configs", "proxy_32,bogus"]),
+                                         ("bench/sweep_packing.py", ["--layouts", "2x1,2y1"]),
+                                         ("bench/sweep_packing.py", ["--layouts", "0x2"])])
 def test_bad_numbers_and_names_are_usage_errors(script, argv, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert run(script, argv) == 2

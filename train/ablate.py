@@ -14,7 +14,7 @@ runs `train/ppo.py` and then `train/eval.py` on the run's `policy_best.pt` in th
 failing does not stop the others. Its folder is OUT/CONFIG/seed_S; a run that finished leaves
 OUT/CONFIG/seed_S/result.json. Started again on the same OUT, the sweep keeps every finished run,
 continues an interrupted training from its latest checkpoint (`train/ppo.py --resume`) and evaluates a
-trained one that was not evaluated. Without `--address` Ray starts on this machine.
+trained one that was not evaluated. Without `--address` a Ray of its own starts on this machine (even where one runs).
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import subprocess
 import sys
 import time
@@ -76,6 +77,10 @@ def run_one(spec: dict) -> dict:
     row = {"config": spec["config"], "seed": spec["seed"]}
     py, log = spec["python"], run.parent / f"seed_{spec['seed']}.log"
     run.parent.mkdir(parents=True, exist_ok=True)
+    # Taichi's thread pool sized to the task's CPUs, as Ray sizes torch's (OMP_NUM_THREADS); the physics
+    # is the same for any number of threads
+    env = {**os.environ}
+    env.setdefault("TI_CPU_MAX_NUM_THREADS", str(spec.get("threads", 1)))
     t0 = time.time()
     with open(log, "a") as out:
         if not (run / "trained.json").is_file():
@@ -84,7 +89,7 @@ def run_one(spec: dict) -> dict:
             else:
                 cmd = [py, str(ROOT / "train" / "ppo.py"), "--ablation", spec["config"], "--seed", str(spec["seed"]),
                        "--run-dir", str(run), "--overwrite", "--no-progress", "--no-plot", *spec["train_args"]]
-            rc = subprocess.call(cmd, stdout=out, stderr=subprocess.STDOUT)
+            rc = subprocess.call(cmd, stdout=out, stderr=subprocess.STDOUT, env=env)
             if rc != 0:
                 return {**row, "error": f"training failed (exit {rc}); see {log}"}
             (run / "trained.json").write_text(json.dumps({"wall_s": round(time.time() - t0, 1)}))
@@ -92,7 +97,7 @@ def run_one(spec: dict) -> dict:
         ev_json = run / "eval.json"
         ev = [py, str(ROOT / "train" / "eval.py"), "--checkpoint", str(policy), "--json", str(ev_json),
               *spec["eval_args"]]
-        rc = subprocess.call(ev, stdout=out, stderr=subprocess.STDOUT)
+        rc = subprocess.call(ev, stdout=out, stderr=subprocess.STDOUT, env=env)
         if rc != 0:
             return {**row, "error": f"evaluation failed (exit {rc}); see {log}"}
     res = json.loads(ev_json.read_text())
@@ -207,7 +212,9 @@ def parse_args(argv: list[str] | None = None):
     p.add_argument("--episode-seconds", type=cli.positive_float, default=None, help="(tests) shorter episodes")
     p.add_argument("--address", default=None, help="a Ray cluster to join (e.g. auto, or ray://HEAD:10001); "
                                                    "default: start Ray on this machine")
-    p.add_argument("--cpus-per-run", type=cli.positive_float, default=2.0)
+    p.add_argument("--cpus-per-run", type=cli.positive_float, default=1.0,
+                   help="CPUs of each run (its torch and Taichi threads); on 2 cores two runs of one CPU train "
+                        "1.4x the samples per second of one of two (bench/sweep_packing.py)")
     p.add_argument("--gpus-per-run", type=float, default=0.0)
     p.add_argument("--out", default=str(ROOT / "runs" / "ablation"))
     args = cli.parse(p, argv)
@@ -240,8 +247,10 @@ def specs(args) -> list[dict]:
           "--num-envs", str(args.eval_num_envs), "--seed", str(args.eval_seed), "--backend", args.backend]
     ev += ["--episode-seconds", str(args.episode_seconds)] if args.episode_seconds else []
     out = Path(args.out)
+    threads = max(1, int(args.cpus_per_run))
     return [{"config": c, "seed": s, "run_dir": str(out / c / f"seed_{s}"), "python": sys.executable,
-             "train_args": train, "eval_args": ev} for c in args.config_list for s in args.seed_list]
+             "threads": threads, "train_args": train, "eval_args": ev}
+            for c in args.config_list for s in args.seed_list]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -259,7 +268,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{len(finished)} already finished in {out}", file=sys.stderr, flush=True)
     rows = list(finished)
     if pending:
-        ray.init(address=args.address, include_dashboard=False, log_to_driver=False,
+        # "local": a Ray of its own even where `ray start` runs one (ray.init() without an address joins it)
+        ray.init(address=args.address or "local", include_dashboard=False, log_to_driver=False,
                  runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
         task = ray.remote(run_one).options(num_cpus=args.cpus_per_run, num_gpus=args.gpus_per_run)
         refs = {task.remote(s): s for s in pending}
