@@ -25,6 +25,7 @@ SCRIPTS = {
     "viz/plot_robot.py": ("backend",),
     "viz/plot_training.py": (),
     "viz/plot_ablation.py": (),
+    "viz/plot_ablation_curves.py": (),
     "bench/physics.py": ("backend", "liquid", "seed", "json"),
     "bench/robustness.py": ("backend", "liquid", "seed", "json"),
     "bench/kinematics.py": ("backend", "json"),
@@ -35,7 +36,8 @@ SCRIPTS = {
 BAD = {"backend": "taichi-gpu", "liquid": "water", "seed": "five", "device": "tpu"}
 #: positional arguments a script needs before its options are looked at
 POSITIONAL = {"train/export.py": ["ckpt", "--out", "x.pt"], "viz/plot_training.py": ["run", "--out", "x.png"],
-              "viz/plot_ablation.py": ["t.csv", "--out", "x.png"]}
+              "viz/plot_ablation.py": ["t.csv", "--out", "x.png"],
+              "viz/plot_ablation_curves.py": ["sweep", "--out", "x.png"]}
 
 
 def load(script: str):

@@ -295,6 +295,9 @@ def main(argv: list[str] | None = None) -> int:
         from viz import plot_ablation
 
         plot_ablation.main([str(out / "table.csv"), "--out", str(out / "table.png")])
+        from viz import plot_ablation_curves
+
+        plot_ablation_curves.main([str(out), "--out", str(out / "curves.png")])
     except Exception as e:  # noqa: BLE001 - the table matters more than its picture
         print(f"[ablate] no chart: {e}", file=sys.stderr)
     failed = [r for r in rows if r.get("error")]

@@ -48,6 +48,7 @@ def test_sweep_makes_the_table_and_resumes(tmp_path):
     assert [r["paper_config"] for r in rows] == ["7", "6"] and rows[0]["seeds"] == "1"
     assert rows[0]["transfer_efficiency"] != "" and rows[0]["paper_transfer_efficiency"] == "0.0"
     assert "| 7 | goal_only | 1 |" in (out / "table.md").read_text() and (out / "table.png").is_file()
+    assert (out / "curves.png").is_file()  # the gates' rates while training
     with open(out / "runs.csv") as f:
         runs = list(csv.DictReader(f))
     assert len(runs) == 2

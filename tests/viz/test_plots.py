@@ -1,5 +1,6 @@
 """Training and ablation plots from small synthetic logs: files are written, stage rewards are sums of
-their terms, curriculum boundaries are found, several runs overlay."""
+their terms, curriculum boundaries are found, several runs overlay, a sweep's runs are found by
+configuration."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 
 from dexpour_ti.task.config import STAGE_TERMS, TERM_NAMES
-from viz import plot_ablation, plot_training
+from viz import plot_ablation, plot_ablation_curves, plot_training
 
 COLUMNS = (["iteration", "timesteps", "stage", "wall_s", "iter_s", "fps", "episodes", "lr", "kl", "episode_return",
             "episode_length", "transfer_efficiency", "spilled_fraction", "align_success", "grasp_success",
@@ -95,3 +96,19 @@ def test_ablation_chart(tmp_path):
     bad.write_text("config,transfer_efficiency\nx,0.5\n")
     with pytest.raises(ValueError, match="lacks the columns"):
         plot_ablation.read_table(bad)
+
+
+def test_ablation_curves_find_the_sweep_runs(tmp_path, capsys):
+    sweep = tmp_path / "sweep"
+    write_run(sweep / "full" / "seed_1", seed=1)
+    write_run(sweep / "full_curriculum" / "seed_0")
+    write_run(sweep / "full_curriculum" / "seed_1", seed=2)
+    (sweep / "goal_only" / "seed_0").mkdir(parents=True)  # started, no log yet: left out
+    runs = plot_ablation_curves.sweep_runs(sweep)
+    assert list(runs) == ["full_curriculum", "full"]  # in the paper's order
+    assert [r.name for r in runs["full_curriculum"]] == ["seed_0", "seed_1"]
+    assert plot_ablation_curves.main([str(sweep), "--out", str(tmp_path / "c.png")]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 10_000 and (tmp_path / "c.svg").is_file()
+    with pytest.raises(SystemExit) as e:
+        plot_ablation_curves.main([str(tmp_path / "none"), "--out", str(tmp_path / "n.png")])
+    assert e.value.code == 2 and "no run folder" in capsys.readouterr().err
