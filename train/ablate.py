@@ -126,7 +126,8 @@ def run_cost(run: Path) -> dict:
 
 
 # ---------------------------------------------------------------- the table
-def _mean_std(values: list) -> tuple[float | None, float | None]:
+def mean_std(values: list) -> tuple[float | None, float | None]:
+    """Mean and sample standard deviation of the finite values (None, None if there are none; 0 for one)."""
     v = [float(x) for x in values if x is not None and math.isfinite(float(x))]
     if not v:
         return None, None
@@ -141,10 +142,10 @@ def aggregate(rows: list[dict], configs: list[str]) -> list[dict]:
         done = [r for r in rows if r["config"] == name and not r.get("error")]
         agg = {"config": name, "paper_config": PAPER_NUMBER[name], "seeds": len(done)}
         for m in METRICS:
-            agg[m], agg[f"{m}_std"] = _mean_std([r.get(m) for r in done])
-        agg["train_wall_s"], _ = _mean_std([r.get("train_wall_s") for r in done])
+            agg[m], agg[f"{m}_std"] = mean_std([r.get(m) for r in done])
+        agg["train_wall_s"], _ = mean_std([r.get("train_wall_s") for r in done])
         for k in ("iterations", *COST):
-            agg[k], _ = _mean_std([r.get(k) for r in done])
+            agg[k], _ = mean_std([r.get(k) for r in done])
         for k, v in zip(("transfer_efficiency", "align_success", "grasp_success", "rmse_cup_acc"), PAPER_TABLE_II[name]):
             agg[f"paper_{k}"] = v
         out.append(agg)

@@ -22,7 +22,7 @@ if str(ROOT) not in sys.path:
 
 from dexpour_ti import cli  # noqa: E402
 from dexpour_ti.task.config import ABLATIONS  # noqa: E402
-from train.ablate import _mean_std  # noqa: E402
+from train.ablate import mean_std  # noqa: E402
 
 #: Table III of the paper (APA, fluid): 1024 envs, 32 particles, evaluated at 70 %.
 PAPER_TABLE_III = {"transfer_efficiency": (0.92, 0.92), "mean_episode_steps": (56.1, 56.5),
@@ -58,7 +58,7 @@ def side(rows: list[dict]) -> dict:
     """Mean and standard deviation of every ROWS key over one side's runs."""
     agg = {"seeds": ",".join(str(r["seed"]) for r in rows)}
     for key, _, _ in ROWS:
-        agg[key], agg[f"{key}_std"] = _mean_std([r.get(key) for r in rows])
+        agg[key], agg[f"{key}_std"] = mean_std([r.get(key) for r in rows])
     return agg
 
 
