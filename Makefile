@@ -13,7 +13,7 @@ TORCH_INDEX ?=
 STAMP := $(VENV)/.dexpour-ti-installed
 BACKEND ?= taichi-cpu
 
-.PHONY: install test test-fast train train-pure demo bench spheres clean
+.PHONY: install test test-fast train train-pure demo bench tables spheres clean
 
 $(STAMP): pyproject.toml
 	@echo "[setup] virtualenv $(VENV) (the first install fills about 2.5 GB and takes minutes)"
@@ -64,6 +64,18 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/kinematics.py --backend $(BACKEND) --num-envs 4096 --json runs/bench_kinematics.json
+
+# The paper's Tables II and III on this machine (hours: README): the seven reward configurations x two
+# seeds trained by pure PPO (synergy actions) on proxies, then full_curriculum trained on the coarsest
+# PBF fluid, every run evaluated in fluid at 70 %; two one-CPU runs at a time on a local Ray. Started
+# again, each sweep resumes its unfinished runs.
+TABLES_ARGS := --preset cpu --method synergy --iterations 1000 --seeds 0,1 --eval-episodes 20 --eval-num-envs 20 \
+  --cpus-per-run 1 --backend $(BACKEND)
+tables: $(STAMP)
+	$(PY) train/ablate.py $(TABLES_ARGS) --out runs/ablation_table2
+	$(PY) train/ablate.py $(TABLES_ARGS) --configs full_curriculum --train-liquid fluid --fluid-particles 32 \
+	  --out runs/table3_fluid
+	$(PY) train/table3.py --proxy runs/ablation_table2 --fluid runs/table3_fluid --out runs/table3
 
 # Regenerate robots/franka_allegro/ (URDF, sphere model, fit report) from example-robot-data.
 spheres: $(STAMP)
