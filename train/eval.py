@@ -29,9 +29,11 @@ from dexpour_ti.task.clamps import CLAMP_COUNTS  # noqa: E402
 from train.device import DEVICES, device_or_usage_error  # noqa: E402
 
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc",
-           "episode_length", "max_cup_height", "gate_lambda", "gate_mu", "gate_v", "gate_rho", "fallen", *CLAMP_COUNTS)
+           "episode_length", "max_cup_height", "gate_lambda", "gate_mu", "gate_v", "gate_rho", "fallen", "left",
+           "blown", *CLAMP_COUNTS)
 """Per episode in the JSON's `per_episode`, and their means (a flag's mean: its rate). The gates: whether
-each fired at some step of the episode. Every reward term's episode sum is in `per_episode` too."""
+each fired at some step of the episode; `blown`: the episode was cut off by the world's health check
+(its metrics are those at the cut). Every reward term's episode sum is in `per_episode` too."""
 
 
 def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int, seed: int,

@@ -257,6 +257,7 @@ def test_eval_cli_writes_json_and_video(run1, tmp_path):
                     "--episode-seconds", "0.2", "--json", str(out), "--video", str(tmp_path / "video")]) == 0
     res = json.loads(out.read_text())
     assert res["mean_episode_steps"] == 12 and res["per_episode"]["seed"] == [1000]
+    assert res["blown"] == 0.0 and res["per_episode"]["left"] == [0.0]  # the health check's verdict, per episode
     assert list((tmp_path / "video").glob("*.mp4")) and len(list((tmp_path / "video").glob("frame_*.png"))) >= 3
 
 
