@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench._emit import emit  # noqa: E402
-from bench.train_cost import CONFIGS, worker  # noqa: E402
+from bench.train_cost import CONFIGS, worker, worker_result  # noqa: E402
 from dexpour_ti import cli  # noqa: E402
 from dexpour_ti.task.config import ACTION_MODES  # noqa: E402
 
@@ -56,11 +56,10 @@ def run_layout(runs: int, threads: int, a: argparse.Namespace) -> dict:
         results = []
         for proc in procs:
             out, err = proc.communicate()
-            lines = [ln for ln in out.splitlines() if ln.startswith("RESULT ")]
-            if proc.returncode != 0 or not lines:
-                last = (err.strip().splitlines() or ["?"])[-1]
-                raise RuntimeError(f"a worker of layout {runs}x{threads} failed: {last}")
-            results.append(json.loads(lines[-1][7:]))
+            try:
+                results.append(worker_result(proc.returncode, out, err))
+            except RuntimeError as e:
+                raise RuntimeError(f"a worker of layout {runs}x{threads} failed: {e}") from None
     return {"layout": f"{runs}x{threads}", "runs": runs, "threads_per_run": threads,
             "taichi_threads_per_run": threads if a.taichi_threads == "layout" else os.cpu_count(),
             "mean_iteration_s": [r["mean_iteration_s"] for r in results],

@@ -80,6 +80,14 @@ def worker(name: str, num_envs: int, iterations: int, backend: str, device: str 
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 
 
+def worker_result(returncode: int, stdout: str, stderr: str) -> dict:
+    """A worker process's result (its last `RESULT {json}` line); RuntimeError with its last error line."""
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("RESULT ")]
+    if returncode != 0 or not lines:
+        raise RuntimeError((stderr.strip().splitlines() or ["?"])[-1][:200])
+    return json.loads(lines[-1][7:])
+
+
 def markdown(rows: list[dict]) -> str:
     base = next((r for r in rows if r["config"] == "proxy_32" and "error" not in r), None)
     out = ["| configuration | particles / env | envs | s / iteration | samples / s | peak RSS [MB] | time vs proxy |",
@@ -117,11 +125,10 @@ def main(argv: list[str] | None = None) -> int:
         proc = subprocess.run([sys.executable, __file__, "--worker", name, "--num-envs", str(a.num_envs),
                                "--iterations", str(a.iterations), "--backend", a.backend, "--device", device],
                               capture_output=True, text=True, check=False)
-        lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-        if proc.returncode != 0 or not lines:
-            rows.append({"config": name, "error": (proc.stderr.strip().splitlines() or ["?"])[-1][:200]})
-        else:
-            rows.append(json.loads(lines[-1][7:]))
+        try:
+            rows.append(worker_result(proc.returncode, proc.stdout, proc.stderr))
+        except RuntimeError as e:
+            rows.append({"config": name, "error": str(e)})
         print(f"[train_cost] {name}: {rows[-1].get('mean_iteration_s', 'failed')} s / iteration", file=sys.stderr)
     table = markdown(rows)
     if a.md:

@@ -80,7 +80,7 @@ def run_one(spec: dict) -> dict:
     # Taichi's thread pool sized to the task's CPUs, as Ray sizes torch's (OMP_NUM_THREADS); the physics
     # is the same for any number of threads
     env = {**os.environ}
-    env.setdefault("TI_CPU_MAX_NUM_THREADS", str(spec.get("threads", 1)))
+    env.setdefault("TI_CPU_MAX_NUM_THREADS", str(spec["threads"]))
     t0 = time.time()
     with open(log, "a") as out:
         if not (run / "trained.json").is_file():
@@ -152,15 +152,17 @@ def aggregate(rows: list[dict], configs: list[str]) -> list[dict]:
     return out
 
 
+def pct(m: float | None, s: float | None = None) -> str:
+    """A fraction in percent, with its spread if any ('n/a' for None)."""
+    return "n/a" if m is None else f"{100 * m:.1f} %" + (f" ± {100 * s:.1f}" if s else "")
+
+
+def num(m: float | None, s: float | None = None) -> str:
+    """A number to two decimals, with its spread if any ('n/a' for None)."""
+    return "n/a" if m is None else f"{m:.2f}" + (f" ± {s:.2f}" if s else "")
+
+
 def markdown(rows: list[dict], title: str) -> str:
-    def pct(m, s=None):
-        if m is None:
-            return "n/a"
-        return f"{100 * m:.1f} %" + (f" ± {100 * s:.1f}" if s else "")
-
-    def num(m, s=None):
-        return "n/a" if m is None else f"{m:.2f}" + (f" ± {s:.2f}" if s else "")
-
     lines = [f"### {title}", "", "| # | configuration | seeds | transfer efficiency (paper) | align success (paper) | "
              "grasp success (paper) | RMSE cup acc [m/s^2] (paper) | mu | v | rho | highest lift [m] | "
              "training wall [s] | s / iteration |",

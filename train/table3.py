@@ -22,7 +22,7 @@ if str(ROOT) not in sys.path:
 
 from dexpour_ti import cli  # noqa: E402
 from dexpour_ti.task.config import ABLATIONS  # noqa: E402
-from train.ablate import mean_std  # noqa: E402
+from train.ablate import mean_std, num, pct  # noqa: E402
 
 #: Table III of the paper (APA, fluid): 1024 envs, 32 particles, evaluated at 70 %.
 PAPER_TABLE_III = {"transfer_efficiency": (0.92, 0.92), "mean_episode_steps": (56.1, 56.5),
@@ -63,13 +63,10 @@ def side(rows: list[dict]) -> dict:
 
 
 def fmt(m: float | None, s: float | None, kind: str) -> str:
-    if m is None:
-        return "n/a"
-    if kind == "pct":
-        return f"{100 * m:.1f} %" + (f" ± {100 * s:.1f}" if s else "")
+    """ROWS' formats: ablate's percent and number, or scientific for the tiny sample efficiencies."""
     if kind == "sci":
-        return f"{m:.2g}" + (f" ± {s:.1g}" if s else "")
-    return f"{m:.2f}" + (f" ± {s:.2f}" if s else "")
+        return "n/a" if m is None else f"{m:.2g}" + (f" ± {s:.1g}" if s else "")
+    return pct(m, s) if kind == "pct" else num(m, s)
 
 
 def markdown(proxy: dict, fluid: dict, config: str) -> str:

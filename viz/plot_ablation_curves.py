@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dexpour_ti import cli  # noqa: E402
 from dexpour_ti.task.config import ABLATIONS  # noqa: E402
-from viz.plot_training import GATES, read_run, save_figure, smooth, stage_boundaries  # noqa: E402
+from viz.plot_training import GATES, default_window, read_run, save_figure, smooth, stage_boundaries  # noqa: E402
 
 CURVES = (*GATES, ("fallen", "mug fallen"))
 SEED_STYLES = (("-", "solid"), ("--", "dashed"), (":", "dotted"), ("-.", "dash-dot"))
@@ -51,8 +51,7 @@ def plot(sweep: Path, out: Path) -> list[Path]:
         for k, run in enumerate(folders):
             cols, config = read_run(run)
             x = cols["iteration"]
-            n = int(np.isfinite(cols.get("episode_return", np.array([np.nan]))).sum())
-            w = max(1, n // 25)
+            w = default_window(cols)
             ls = SEED_STYLES[k % len(SEED_STYLES)][0]
             for (key, label), colour in zip(CURVES, colours):
                 if key in cols and np.isfinite(cols[key]).any():

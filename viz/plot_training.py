@@ -100,6 +100,11 @@ def smooth(x: np.ndarray, y: np.ndarray, window: int, weights: np.ndarray | None
     return x, (c[hi] - c[lo]) / (n[hi] - n[lo])
 
 
+def default_window(cols: dict[str, np.ndarray]) -> int:
+    """The moving average's default width: a twenty-fifth of the iterations where episodes ended."""
+    return max(1, int(np.isfinite(cols.get("episode_return", np.array([np.nan]))).sum()) // 25)
+
+
 def run_label(run_dir: Path, config: dict) -> str:
     preset = config.get("preset")
     return f"{run_dir.name} ({preset})" if preset and preset not in run_dir.name else run_dir.name
@@ -114,8 +119,7 @@ def plot(runs: list[Path], out: Path, *, window: int | None = None, x_key: str =
     for k, (run, cols, config) in enumerate(data):
         colour = colours[k % len(colours)]
         x = cols.get(x_key, cols.get("iteration"))
-        n = int(np.isfinite(cols.get("episode_return", np.array([np.nan]))).sum())
-        w = window if window is not None else max(1, n // 25)
+        w = window if window is not None else default_window(cols)
         label = run_label(run, config)
         for ax, panel in zip(axs.flat, panels):
             if panel == "gates" or panel == "success":
