@@ -183,7 +183,9 @@ class WorldConfig:
     mug_contact_points: int = 24
     """Points per ring on the mug's bottom and top rims used for mug vs static contact."""
     world_half_extent: float = 10.0
-    """An env is flagged as blown up when anything leaves |x|, |y| < this or z outside [-0.5, this] [m]."""
+    """The room's walls stand at |x|, |y| = this [m]: spilled liquid that slides that far stops there
+    (counted, World.clamp_counts). An env is flagged as blown up when its mug leaves |x|, |y| < this, or
+    anything leaves z in [-0.5, this]."""
     max_speed: float = 20.0
     """An env is flagged as blown up when a particle or the mug moves faster [m/s]."""
     particle_speed_cap: float = 0.0

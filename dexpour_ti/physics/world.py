@@ -114,6 +114,7 @@ class World:
         self.blown_up = ti.field(ti.i32, shape=B)
         self.speed_capped = ti.field(ti.i32, shape=B)  # particle-substeps whose speed met speed_cap
         self.overflowed = ti.field(ti.i32, shape=B)  # neighbours the full lists dropped, summed over substeps
+        self.at_room_wall = ti.field(ti.i32, shape=B)  # particles against the room's walls at the step's end
         # the liquid
         if self.fluid_mode:
             self.pbf = PBFSolver(B, N, cfg.particle_spacing, cfg.fluid)
@@ -206,6 +207,7 @@ class World:
         for i_env in range(self.num_envs):
             self.speed_capped[i_env] = 0
             self.overflowed[i_env] = 0
+            self.at_room_wall[i_env] = 0
             if ti.static(self.fluid_mode):
                 self.pbf.capped[i_env] = 0
             self.mug_static_imp[i_env] = ti.Vector.zero(float, 3)
@@ -323,6 +325,20 @@ class World:
                     dp = xi - self.x_prev[i_env, i_p]
                     xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
                     self.x[i_env, i_p] = xi
+        # the room's walls at |x|, |y| = world_half_extent, with the floor's friction: spilled liquid
+        # that slides (water on the frictionless floor can slide for metres) stops there
+        lim = self.cfg.world_half_extent - r
+        for a in ti.static(range(2)):
+            xi = self.x[i_env, i_p]
+            if ti.abs(xi[a]) > lim:
+                s = ti.select(xi[a] > 0, 1.0, -1.0)
+                depth = ti.abs(xi[a]) - lim
+                n = ti.Vector.zero(float, 3)
+                n[a] = -s
+                xi[a] = s * lim
+                dp = xi - self.x_prev[i_env, i_p]
+                xi += positional_friction(dp, n, depth, self.mu_ps_s, self.mu_ps_k)
+                self.x[i_env, i_p] = xi
 
     @ti.func
     def func_particle_mug(self, i_env, i_p):
@@ -536,6 +552,7 @@ class World:
                 ok = ok and self.mug_vel[i_env].norm() < vmax and self.mug_omega[i_env].norm() < 100.0 * vmax
             if not ok:
                 self.blown_up[i_env] = 1
+        at_wall = lim - self.radius - 1e-4
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < self.num_active[i_env]:
                 xi = self.x[i_env, i_p]
@@ -543,6 +560,8 @@ class World:
                 ok = ok and self.v[i_env, i_p].norm() < vmax  # false for NaN too
                 if not ok:
                     self.blown_up[i_env] = 1
+                elif ti.max(ti.abs(xi[0]), ti.abs(xi[1])) > at_wall:
+                    self.at_room_wall[i_env] += 1
 
     # ================================================================== stepping
     def begin_step(self) -> None:
@@ -809,7 +828,8 @@ class World:
         return self.mug_static_force.to_numpy()
 
     def blown_up_envs(self) -> np.ndarray:
-        """Bool (num_envs,): envs whose state went non-finite, out of bounds or too fast (frozen)."""
+        """Bool (num_envs,): envs whose state went non-finite, out of bounds (the mug out of the room, anything
+        below z = -0.5 m) or too fast (frozen)."""
         return self.blown_up.to_numpy().astype(bool)
 
     def neighbour_overflow(self) -> np.ndarray:
@@ -820,7 +840,8 @@ class World:
     def clamp_counts(self) -> dict[str, np.ndarray]:
         """Per env, over the last control step, (num_envs,) int each: particle-substeps whose speed was
         capped at `speed_cap` (the no-tunnelling bound), PBF corrections capped at a quarter spacing
-        (0 with proxies), and neighbours dropped by full lists."""
+        (0 with proxies), neighbours dropped by full lists, and particles against the room's walls at the
+        step's end (spilled liquid that slid to the edge of the world)."""
         pbf = self.pbf.capped.to_numpy() if self.fluid_mode else np.zeros(self.num_envs, np.int32)
         return {"speed_capped_particles": self.speed_capped.to_numpy(), "pbf_capped_corrections": pbf,
-                "neighbour_overflow": self.overflowed.to_numpy()}
+                "neighbour_overflow": self.overflowed.to_numpy(), "room_wall_particles": self.at_room_wall.to_numpy()}

@@ -119,3 +119,26 @@ def test_water_slips_on_the_floor():
     print(f"sliding particle: {v[0, 0]:.4f} m/s after 0.5 s (viscous decay alone: {expected:.4f})")
     assert abs(v[0, 0] - expected) < 0.01 and abs(v[0, 2]) < 1e-3
     assert np.abs(v[1]).max() < 1e-3  # one at rest stays at rest
+
+
+def test_spilled_water_stops_at_the_room_walls():
+    """Water sliding on the frictionless floor reaches the room's walls (world_half_extent, here 0.2 m)
+    and stops there: the env is not flagged as blown up, the particles stay inside, and each one against a
+    wall is counted; the particle at rest is not."""
+    half = 0.2
+    cfg = WorldConfig(num_envs=2, max_particles=3, liquid=Liquid.FLUID, particle_spacing=0.01, mug=None,
+                      world_half_extent=half)
+    world = World(cfg)
+    start = np.array([[0.0, -0.06, 0.005], [0.0, 0.0, 0.005], [0.0, 0.06, 0.005]])
+    vel = np.array([[[2.0, 0.0, 0.0], [-1.5, 1.5, 0.0], [0.0, 2.0, 0.0]], [[0.0, 0.0, 0.0]] * 3])
+    world.set_particles(None, np.stack([start, start]), velocities=vel)
+    for _ in range(30):  # 0.5 s: at 2 m/s, less the walls' viscosity, 0.7 m of travel
+        world.step()
+        assert not world.blown_up_envs().any()
+    x, v = world.particle_positions(), world.particle_velocities()
+    inner = half - cfg.particle_radius
+    assert np.abs(x[0, :, :2]).max() <= inner + 1e-6
+    assert abs(x[0, 0, 0] - inner) < 1e-5 and abs(x[0, 1, 0] + inner) < 1e-5 and abs(x[0, 2, 1] - inner) < 1e-5
+    assert abs(x[0, 1, 1] - inner) < 1e-5  # the diagonal one in the corner
+    assert abs(v[0, 0, 0]) < 1e-3 and abs(v[0, 2, 1]) < 1e-3  # no speed into a wall
+    assert world.clamp_counts()["room_wall_particles"].tolist() == [3, 0]
