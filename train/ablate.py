@@ -23,6 +23,7 @@ import csv
 import json
 import math
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -55,8 +56,10 @@ METHODS: dict[str, tuple[str, ...]] = {
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc", "gate_mu",
            "gate_v", "gate_rho", "max_cup_height")
 """From train/eval.py; the gates' rates and the highest lift tell configurations apart before any pours."""
-COST = ("mean_episode_steps", "mean_iteration_s", "peak_rss_mb", "particles_per_env")
-"""The episode length in the evaluation and what training cost (train/ppo.py's summary.json): Table III."""
+COST = ("mean_episode_steps", "mean_iteration_s", "median_iteration_s", "peak_rss_mb", "particles_per_env")
+"""The episode length in the evaluation and what training cost (train/ppo.py's summary.json): Table III.
+The median time per iteration is what a run on a machine of its own would take: the mean also holds a
+resumed run's compiling again and whatever else the shared machine did meanwhile."""
 COLUMNS = ("config", "paper_config", "seeds", *METRICS, *(f"{m}_std" for m in METRICS), "train_wall_s",
            "iterations", *COST, "paper_transfer_efficiency", "paper_align_success", "paper_grasp_success",
            "paper_rmse_cup_acc")
@@ -103,9 +106,9 @@ def run_one(spec: dict) -> dict:
     res = json.loads(ev_json.read_text())
     with open(run / "progress.csv") as f:
         iterations = sum(1 for _ in csv.DictReader(f))
-    trained = json.loads((run / "trained.json").read_text())
-    row.update({k: res.get(k) for k in METRICS}, train_wall_s=trained["wall_s"], iterations=iterations,
-               mean_episode_steps=res.get("mean_episode_steps"), policy=policy.name, **run_cost(run))
+    cost = run_cost(run)
+    row.update({k: res.get(k) for k in METRICS}, train_wall_s=cost.pop("wall_s"), iterations=iterations,
+               mean_episode_steps=res.get("mean_episode_steps"), policy=policy.name, **cost)
     tmp = result.with_suffix(".tmp")
     tmp.write_text(json.dumps(row, indent=1))
     tmp.rename(result)
@@ -113,16 +116,23 @@ def run_one(spec: dict) -> dict:
 
 
 def run_cost(run: Path) -> dict:
-    """What training run `run` cost (COST but the steps): its summary.json (train/ppo.py), or for a run
-    without one the mean time per iteration from progress.csv, the first (which compiles) left out, as
-    summary.json has it; what only summary.json knows (peak memory, particles) is then None."""
+    """What training run `run` cost (COST but the steps, and its training wall time over every leg of a
+    resumed run [s]): its summary.json (train/ppo.py), the median time per iteration from progress.csv;
+    for a run without summary.json the mean from progress.csv too, the first iteration (which compiles)
+    left out, as summary.json has it, the wall time from trained.json, and peak memory and particles None."""
+    iter_s = []
+    if (run / "progress.csv").is_file():
+        with open(run / "progress.csv") as f:
+            iter_s = [float(r["iter_s"]) for r in csv.DictReader(f)][1:]
+    cost = {"mean_iteration_s": round(sum(iter_s) / len(iter_s), 3) if iter_s else None,
+            "median_iteration_s": round(statistics.median(iter_s), 3) if iter_s else None,
+            "peak_rss_mb": None, "particles_per_env": None, "wall_s": None}
+    if (run / "trained.json").is_file():
+        cost["wall_s"] = json.loads((run / "trained.json").read_text())["wall_s"]
     if (run / "summary.json").is_file():
         summary = json.loads((run / "summary.json").read_text())
-        return {k: summary.get(k) for k in COST[1:]}
-    with open(run / "progress.csv") as f:
-        iter_s = [float(r["iter_s"]) for r in csv.DictReader(f)][1:]
-    return {"mean_iteration_s": round(sum(iter_s) / len(iter_s), 3) if iter_s else None,
-            "peak_rss_mb": None, "particles_per_env": None}
+        cost.update({k: summary[k] for k in cost if summary.get(k) is not None})
+    return cost
 
 
 # ---------------------------------------------------------------- the table
@@ -165,7 +175,7 @@ def num(m: float | None, s: float | None = None) -> str:
 def markdown(rows: list[dict], title: str) -> str:
     lines = [f"### {title}", "", "| # | configuration | seeds | transfer efficiency (paper) | align success (paper) | "
              "grasp success (paper) | RMSE cup acc [m/s^2] (paper) | mu | v | rho | highest lift [m] | "
-             "training wall [s] | s / iteration |",
+             "training wall [s] | s / iteration (median) |",
              "|---|---|---:|---|---|---|---|---|---|---|---|---:|---:|"]
     for r in rows:
         paper_rmse = "Failed" if r["paper_rmse_cup_acc"] is None else f"{r['paper_rmse_cup_acc']}"
@@ -177,7 +187,7 @@ def markdown(rows: list[dict], title: str) -> str:
             f"{num(r['rmse_cup_acc'], r['rmse_cup_acc_std'])} ({paper_rmse}) | "
             f"{pct(r['gate_mu'], r['gate_mu_std'])} | {pct(r['gate_v'], r['gate_v_std'])} | "
             f"{pct(r['gate_rho'], r['gate_rho_std'])} | {num(r['max_cup_height'], r['max_cup_height_std'])} | "
-            f"{num(r['train_wall_s'])} | {num(r['mean_iteration_s'])} |")
+            f"{num(r['train_wall_s'])} | {num(r['median_iteration_s'])} |")
     lines += ["", "mean ± sample standard deviation over the seeds; the paper's Table II in brackets (200 trials)."]
     return "\n".join(lines) + "\n"
 

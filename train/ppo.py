@@ -66,14 +66,15 @@ def csv_columns() -> list[str]:
 
 
 def write_summary(run: Path, env, model, iteration: int, wall_s: float) -> dict:
-    """RUN/summary.json: what the run cost (the paper's Table III columns): training wall, mean time per
-    iteration (the first, which compiles, left out), peak memory of this process, particles per env."""
+    """RUN/summary.json: what the run cost (the paper's Table III columns): training wall, mean and median
+    time per iteration (the first, which compiles, left out), peak memory of this process, particles per env."""
     import resource
 
     with open(run / "progress.csv") as f:
         iter_s = [float(r["iter_s"]) for r in csv.DictReader(f)][1:]
     summary = {"iterations": iteration, "timesteps": int(model.num_timesteps), "wall_s": round(wall_s, 1),
                "mean_iteration_s": round(float(np.mean(iter_s)), 3) if iter_s else None,
+               "median_iteration_s": round(float(np.median(iter_s)), 3) if iter_s else None,
                "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
                "liquid": env.cfg.liquid.name.lower(), "particle_spacing_m": env.cfg.particle_spacing,
                "particles_per_env": int(env.world.num_active_particles().max())}

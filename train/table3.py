@@ -22,18 +22,20 @@ if str(ROOT) not in sys.path:
 
 from dexpour_ti import cli  # noqa: E402
 from dexpour_ti.task.config import ABLATIONS  # noqa: E402
-from train.ablate import mean_std, num, pct  # noqa: E402
+from train.ablate import mean_std, num, pct, run_cost  # noqa: E402
 
 #: Table III of the paper (APA, fluid): 1024 envs, 32 particles, evaluated at 70 %.
 PAPER_TABLE_III = {"transfer_efficiency": (0.92, 0.92), "mean_episode_steps": (56.1, 56.5),
-                   "peak_rss_mb": (5429, 4763), "mean_iteration_s": (9.6, 52.2),
+                   "peak_rss_mb": (5429, 4763), "median_iteration_s": (9.6, 52.2),
                    "sample_efficiency": (4e-7, 4.0e-7)}
 #: (row key, label, format): "pct" a fraction shown in percent, "num" a number, "sci" scientific.
 ROWS = (("transfer_efficiency", "transfer efficiency", "pct"), ("grasp_success", "grasp success", "pct"),
         ("gate_mu", "mu (grasp gate)", "pct"), ("gate_v", "v (lift gate)", "pct"),
         ("gate_rho", "rho (bowl gate)", "pct"),
         ("max_cup_height", "highest lift [m]", "num"), ("mean_episode_steps", "steps per episode", "num"),
-        ("peak_rss_mb", "peak memory [MB]", "num"), ("mean_iteration_s", "training time per iteration [s]", "num"),
+        ("peak_rss_mb", "peak memory [MB]", "num"),
+        ("median_iteration_s", "training time per iteration [s], median", "num"),
+        ("mean_iteration_s", "training time per iteration [s], mean (with pauses)", "num"),
         ("samples", "samples trained on", "sci"), ("sample_efficiency", "sample efficiency [% / sample]", "sci"),
         ("particles_per_env", "particles per env in training", "num"))
 
@@ -45,6 +47,9 @@ def runs_of(sweep: Path, config: str) -> list[dict]:
         row = json.loads(result.read_text())
         if row.get("error"):
             continue
+        cost = run_cost(result.parent)  # the run folder's own figures (a result older than its median)
+        cost.pop("wall_s")
+        row.update({k: v for k, v in cost.items() if v is not None})
         cfg = json.loads((result.parent / "config.json").read_text())
         row["samples"] = row["iterations"] * cfg["steps_per_iteration"]
         row["sample_efficiency"] = 100.0 * row["transfer_efficiency"] / row["samples"]
@@ -78,7 +83,9 @@ def markdown(proxy: dict, fluid: dict, config: str) -> str:
         lines.append(f"| {label} | {fmt(proxy[key], proxy[f'{key}_std'], kind)} | {paper_fmt[0]} | "
                      f"{fmt(fluid[key], fluid[f'{key}_std'], kind)} | {paper_fmt[1]} |")
     lines += ["", "both evaluated in PBF fluid at 70 %; mean ± sample standard deviation over the seeds; peak "
-              "memory is the training process's resident set (the paper does not say which memory it reports)."]
+              "memory is the training process's resident set (the paper does not say which memory it reports); the "
+              "median time per iteration is a run's on a machine of its own, the mean also holds resumed runs' "
+              "compiling and the shared machine's other work."]
     return "\n".join(lines) + "\n"
 
 

@@ -30,11 +30,17 @@ def test_bad_configuration_is_refused_before_anything_starts(tmp_path):
 
 def test_run_cost_without_summary_comes_from_progress(tmp_path):
     """A run without summary.json (trained before it existed): its time per iteration from progress.csv,
-    the first iteration (compiling) left out; with summary.json, summary.json's numbers."""
-    (tmp_path / "progress.csv").write_text("iteration,iter_s\n1,9.0\n2,1.0\n3,2.0\n")
-    assert ablate.run_cost(tmp_path) == {"mean_iteration_s": 1.5, "peak_rss_mb": None, "particles_per_env": None}
-    (tmp_path / "summary.json").write_text('{"mean_iteration_s": 1.25, "peak_rss_mb": 600.0, "particles_per_env": 32}')
-    assert ablate.run_cost(tmp_path) == {"mean_iteration_s": 1.25, "peak_rss_mb": 600.0, "particles_per_env": 32}
+    the first iteration (compiling) left out, the mean and the median (a pause of 50 s in one iteration
+    moves the mean, not the median), the wall time from trained.json; with summary.json, summary.json's
+    numbers, and its wall time over every leg of a resumed run rather than the last leg's."""
+    (tmp_path / "progress.csv").write_text("iteration,iter_s\n1,9.0\n2,1.0\n3,2.0\n4,50.0\n5,1.5\n")
+    (tmp_path / "trained.json").write_text('{"wall_s": 60.0}')
+    assert ablate.run_cost(tmp_path) == {"mean_iteration_s": 13.625, "median_iteration_s": 1.75, "peak_rss_mb": None,
+                                         "particles_per_env": None, "wall_s": 60.0}
+    (tmp_path / "summary.json").write_text('{"mean_iteration_s": 1.25, "peak_rss_mb": 600.0, "particles_per_env": 32, '
+                                           '"wall_s": 400.0}')
+    assert ablate.run_cost(tmp_path) == {"mean_iteration_s": 1.25, "median_iteration_s": 1.75, "peak_rss_mb": 600.0,
+                                         "particles_per_env": 32, "wall_s": 400.0}
 
 
 @pytest.mark.slow
@@ -55,6 +61,8 @@ def test_sweep_makes_the_table_and_resumes(tmp_path):
     # what each run cost, from train/ppo.py's summary.json: goal_only has no curriculum (32 proxy spheres
     # throughout), stages_234 stopped in the curriculum's first stage (1 sphere)
     assert all(float(r["peak_rss_mb"]) > 100 for r in runs)
+    # one iteration each, the compiling one, which the time per iteration leaves out
+    assert all(float(r["train_wall_s"]) > 0 and r["median_iteration_s"] == "" for r in runs)
     assert [r["particles_per_env"] for r in runs] == ["32", "1"]
     assert float(runs[0]["mean_episode_steps"]) == 12  # 0.2 s at 60 Hz
     kept = out / "goal_only" / "seed_0" / "result.json"

@@ -17,7 +17,8 @@ def fake_run(sweep, seed, transfer, iteration_s, *, error=None, config="full_cur
     run.mkdir(parents=True)
     row = {"config": config, "seed": seed, "transfer_efficiency": transfer, "grasp_success": 1.0, "gate_mu": 1.0,
            "gate_v": 0.5, "gate_rho": 0.25, "max_cup_height": 0.4, "iterations": 10, "mean_episode_steps": 300.0,
-           "mean_iteration_s": iteration_s, "peak_rss_mb": 700.0, "particles_per_env": 32}
+           "mean_iteration_s": iteration_s, "median_iteration_s": iteration_s, "peak_rss_mb": 700.0,
+           "particles_per_env": 32}
     if error:
         row["error"] = error
     (run / "result.json").write_text(json.dumps(row))
@@ -39,7 +40,7 @@ def test_table3_from_two_sweeps(tmp_path, capsys):
     assert float(rows["mean_iteration_s"]["fluid"]) == pytest.approx(6.0)
     assert float(rows["samples"]["proxy"]) == 10240
     assert float(rows["sample_efficiency"]["proxy"]) == pytest.approx(100 * 0.4 / 10240)
-    assert float(rows["mean_iteration_s"]["paper_fluid"]) == 52.2
+    assert float(rows["median_iteration_s"]["paper_fluid"]) == 52.2 and rows["mean_iteration_s"]["paper_fluid"] == ""
     md = (out / "table3.md").read_text()
     assert "seeds 0,1" in md and "seeds 0)" in md and "| transfer efficiency | 40.0 % ± 14.1 | 92.0 % |" in md
 
