@@ -7,6 +7,7 @@ Each sweep folder holds OUT/CONFIG/seed_S/result.json per finished run (the prox
 II's sweep, whose `full_curriculum` runs are the proxy half). Writes OUT/table3.md and OUT/table3.csv: mean
 ± sample standard deviation over each side's seeds, with the paper's numbers beside them. Sample
 efficiency is the paper's: the transfer efficiency in percent divided by the samples trained on.
+OUT/curves.png draws both sides' gate rates while training (viz/plot_ablation_curves.py).
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ def runs_of(sweep: Path, config: str) -> list[dict]:
         cfg = json.loads((result.parent / "config.json").read_text())
         row["samples"] = row["iterations"] * cfg["steps_per_iteration"]
         row["sample_efficiency"] = 100.0 * row["transfer_efficiency"] / row["samples"]
+        row["run"] = result.parent
         out.append(row)
     if not out:
         raise FileNotFoundError(f"no finished run of {config!r} in {sweep} (OUT/{config}/seed_S/result.json)")
@@ -97,9 +99,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True, help="folder for table3.md and table3.csv")
     a = cli.parse(p, argv)
     try:
-        proxy, fluid = side(runs_of(a.proxy, a.config)), side(runs_of(a.fluid, a.config))
+        proxy_rows, fluid_rows = runs_of(a.proxy, a.config), runs_of(a.fluid, a.config)
     except FileNotFoundError as e:
         p.error(str(e))
+    proxy, fluid = side(proxy_rows), side(fluid_rows)
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "table3.md").write_text(markdown(proxy, fluid, a.config))
     with open(a.out / "table3.csv", "w", newline="") as f:
@@ -108,6 +111,11 @@ def main(argv: list[str] | None = None) -> int:
         for key, _, _ in ROWS:
             paper = PAPER_TABLE_III.get(key, (None, None))
             w.writerow([key, proxy[key], proxy[f"{key}_std"], paper[0], fluid[key], fluid[f"{key}_std"], paper[1]])
+    from viz.plot_ablation_curves import plot_runs
+
+    sides = {"trained on proxies": [r["run"] for r in proxy_rows],
+             "trained on PBF fluid": [r["run"] for r in fluid_rows]}
+    plot_runs(sides, f"{a.config}: the gates' rates while training", a.out / "curves.png")
     print((a.out / "table3.md").read_text())
     return 0
 

@@ -42,7 +42,11 @@ def sweep_runs(sweep: Path) -> dict[str, list[Path]]:
 
 def plot(sweep: Path, out: Path) -> list[Path]:
     """Draw the figure for sweep folder `sweep`, write `out` (PNG) and its SVG twin; returns both paths."""
-    runs = sweep_runs(sweep)
+    return plot_runs(sweep_runs(sweep), f"{sweep.name}: the gates' rates while training", out)
+
+
+def plot_runs(runs: dict[str, list[Path]], title: str, out: Path) -> list[Path]:
+    """One panel per name of `runs` (its run folders, one line style per seed), under `title`."""
     ncols = min(4, len(runs))
     nrows = math.ceil(len(runs) / ncols)
     fig, axs = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 3.4 * nrows), squeeze=False, sharey=True)
@@ -69,7 +73,8 @@ def plot(sweep: Path, out: Path) -> list[Path]:
         ax.axis("off")
     axs.flat[0].set_ylabel("fraction of episodes")
     axs.flat[0].legend(fontsize=8, loc="best")
-    fig.suptitle(f"{sweep.name}: the gates' rates while training (grey verticals: curriculum stages)", fontsize=12)
+    title += " (grey verticals: curriculum stages)"
+    fig.suptitle(title if ncols > 1 else title.replace(" (", "\n("), fontsize=12 if ncols > 1 else 10)
     return save_figure(fig, out)
 
 

@@ -23,6 +23,9 @@ def fake_run(sweep, seed, transfer, iteration_s, *, error=None, config="full_cur
         row["error"] = error
     (run / "result.json").write_text(json.dumps(row))
     (run / "config.json").write_text(json.dumps({"steps_per_iteration": 1024}))
+    rows = "".join(f"{i},1,8,0.5,{transfer},0.1,0.0,0.2,{iteration_s}\n" for i in range(1, 11))
+    header = "iteration,stage,episodes,gate_lambda,gate_mu,gate_v,gate_rho,fallen,iter_s\n"
+    (run / "progress.csv").write_text(header + rows)
 
 
 def test_table3_from_two_sweeps(tmp_path, capsys):
@@ -42,6 +45,7 @@ def test_table3_from_two_sweeps(tmp_path, capsys):
     assert float(rows["sample_efficiency"]["proxy"]) == pytest.approx(100 * 0.4 / 10240)
     assert float(rows["median_iteration_s"]["paper_fluid"]) == 52.2 and rows["mean_iteration_s"]["paper_fluid"] == ""
     md = (out / "table3.md").read_text()
+    assert (out / "curves.png").is_file()  # both sides' gate rates while training
     assert "seeds 0,1" in md and "seeds 0)" in md and "| transfer efficiency | 40.0 % ± 14.1 | 92.0 % |" in md
 
 
