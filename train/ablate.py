@@ -106,12 +106,21 @@ def run_one(spec: dict) -> dict:
     res = json.loads(ev_json.read_text())
     with open(run / "progress.csv") as f:
         iterations = sum(1 for _ in csv.DictReader(f))
-    cost = run_cost(run)
-    row.update({k: res.get(k) for k in METRICS}, train_wall_s=cost.pop("wall_s"), iterations=iterations,
-               mean_episode_steps=res.get("mean_episode_steps"), policy=policy.name, **cost)
+    row.update({k: res.get(k) for k in METRICS}, iterations=iterations,
+               mean_episode_steps=res.get("mean_episode_steps"), policy=policy.name)
+    with_cost(row, run)
     tmp = result.with_suffix(".tmp")
     tmp.write_text(json.dumps(row, indent=1))
     tmp.rename(result)
+    return row
+
+
+def with_cost(row: dict, run: Path) -> dict:
+    """`row` (a run's result) with what run folder `run` says it cost (run_cost; `train_wall_s` its
+    wall), where the folder knows it: a result written before a cost figure existed gets it."""
+    cost = run_cost(run)
+    cost["train_wall_s"] = cost.pop("wall_s")
+    row.update({k: v for k, v in cost.items() if v is not None})
     return row
 
 
@@ -274,8 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     todo = specs(args)
-    finished = [json.loads((Path(s["run_dir"]) / "result.json").read_text()) for s in todo
-                if (Path(s["run_dir"]) / "result.json").is_file()]
+    finished = [with_cost(json.loads((Path(s["run_dir"]) / "result.json").read_text()), Path(s["run_dir"]))
+                for s in todo if (Path(s["run_dir"]) / "result.json").is_file()]
     pending = [s for s in todo if not (Path(s["run_dir"]) / "result.json").is_file()]
     print(f"[ablate] {len(todo)} runs ({len(args.config_list)} configurations x {len(args.seed_list)} seeds), "
           f"{len(finished)} already finished in {out}", file=sys.stderr, flush=True)

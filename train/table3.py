@@ -23,7 +23,7 @@ if str(ROOT) not in sys.path:
 
 from dexpour_ti import cli  # noqa: E402
 from dexpour_ti.task.config import ABLATIONS  # noqa: E402
-from train.ablate import mean_std, num, pct, run_cost  # noqa: E402
+from train.ablate import mean_std, num, pct, with_cost  # noqa: E402
 
 #: Table III of the paper (APA, fluid): 1024 envs, 32 particles, evaluated at 70 %.
 PAPER_TABLE_III = {"transfer_efficiency": (0.92, 0.92), "mean_episode_steps": (56.1, 56.5),
@@ -48,9 +48,7 @@ def runs_of(sweep: Path, config: str) -> list[dict]:
         row = json.loads(result.read_text())
         if row.get("error"):
             continue
-        cost = run_cost(result.parent)  # the run folder's own figures (a result older than its median)
-        cost.pop("wall_s")
-        row.update({k: v for k, v in cost.items() if v is not None})
+        with_cost(row, result.parent)  # the run folder's own figures (a result older than its median)
         cfg = json.loads((result.parent / "config.json").read_text())
         row["samples"] = row["iterations"] * cfg["steps_per_iteration"]
         row["sample_efficiency"] = 100.0 * row["transfer_efficiency"] / row["samples"]

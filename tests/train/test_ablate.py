@@ -41,6 +41,10 @@ def test_run_cost_without_summary_comes_from_progress(tmp_path):
                                            '"wall_s": 400.0}')
     assert ablate.run_cost(tmp_path) == {"mean_iteration_s": 1.25, "median_iteration_s": 1.75, "peak_rss_mb": 600.0,
                                          "particles_per_env": 32, "wall_s": 400.0}
+    # a result written before the median existed, with the last leg's wall, gets the folder's figures
+    old = {"config": "full", "seed": 0, "train_wall_s": 60.0, "mean_iteration_s": 1.25, "transfer_efficiency": 0.5}
+    assert ablate.with_cost(dict(old), tmp_path) == {**old, "train_wall_s": 400.0, "median_iteration_s": 1.75,
+                                                    "peak_rss_mb": 600.0, "particles_per_env": 32}
 
 
 @pytest.mark.slow
