@@ -312,33 +312,30 @@ class World:
                     d, n = sdf.cup_cavity_sdf(q, b_in, b_out,
                                               b_h, b_t)
             if d < r:
-                xi += (r - d) * n
-                dp = xi - self.x_prev[i_env, i_p]
-                xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
-                self.x[i_env, i_p] = xi
+                self._func_push_out(i_env, i_p, xi, d, n)
         if ti.static(self.has_box):
             xi = self.x[i_env, i_p]
             if xi[2] < self.box_height and self.in_box_footprint(self.x_prev[i_env, i_p]):
                 d, n = sdf.box_interior_sdf(xi, ti.Vector(self.box_lo), ti.Vector(self.box_hi))
                 if d < r:
-                    xi += (r - d) * n
-                    dp = xi - self.x_prev[i_env, i_p]
-                    xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
-                    self.x[i_env, i_p] = xi
-        # the room's walls at |x|, |y| = world_half_extent, with the floor's friction: spilled liquid
-        # that slides (water on the frictionless floor can slide for metres) stops there
-        lim = self.cfg.world_half_extent - r
-        for a in ti.static(range(2)):
-            xi = self.x[i_env, i_p]
-            if ti.abs(xi[a]) > lim:
-                s = ti.select(xi[a] > 0, 1.0, -1.0)
-                depth = ti.abs(xi[a]) - lim
-                n = ti.Vector.zero(float, 3)
-                n[a] = -s
-                xi[a] = s * lim
-                dp = xi - self.x_prev[i_env, i_p]
-                xi += positional_friction(dp, n, depth, self.mu_ps_s, self.mu_ps_k)
-                self.x[i_env, i_p] = xi
+                    self._func_push_out(i_env, i_p, xi, d, n)
+        # the room's walls at |x|, |y| = world_half_extent (an open box's): spilled liquid that slides
+        # (water on the frictionless floor can slide for metres) stops there
+        half = self.cfg.world_half_extent
+        xi = self.x[i_env, i_p]
+        d, n = sdf.box_interior_sdf(xi, ti.Vector([-half, -half]), ti.Vector([half, half]))
+        if d < r:
+            self._func_push_out(i_env, i_p, xi, d, n)
+
+    @ti.func
+    def _func_push_out(self, i_env, i_p, xi, d, n):
+        """Particle i_p at xi, d < radius from a static shape along its normal n, pushed out to touch it,
+        with the statics' friction (positional, on the step's displacement)."""
+        r = self.radius
+        xi += (r - d) * n
+        dp = xi - self.x_prev[i_env, i_p]
+        xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
+        self.x[i_env, i_p] = xi
 
     @ti.func
     def func_particle_mug(self, i_env, i_p):
