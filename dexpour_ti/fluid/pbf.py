@@ -99,12 +99,13 @@ def _poly6(r2, h):
 
 
 @ti.func
-def _spiky_grad(rij, h):
+def _spiky_coef(rij, h):
+    """The spiky kernel's gradient at rij over rij: grad W_spiky = _spiky_coef(rij, h) * rij [1/m^5]."""
     r = rij.norm()
-    g = ti.Vector.zero(float, 3)
+    c = 0.0
     if 1e-9 < r < h:
-        g = -45.0 / (math.pi * h**6) * (h - r) ** 2 / r * rij
-    return g
+        c = -45.0 / (math.pi * h**6) * (h - r) ** 2 / r
+    return c
 
 
 @ti.data_oriented
@@ -117,7 +118,7 @@ class PBFSolver:
         params: FluidParams.
     """
 
-    def __init__(self, num_envs: int, capacity: int, spacing: float, params: FluidParams) -> None:
+    def __init__(self, num_envs: int, capacity: int, spacing: float, params: FluidParams, max_neighbours: int) -> None:
         self.num_envs = num_envs
         self.capacity = max(capacity, 1)
         self.params = params
@@ -139,6 +140,8 @@ class PBFSolver:
         self.boundary_grad_mug = ti.Vector.field(3, float, shape=(num_envs, self.capacity))  # the mug's part
         self.boundary_rho_static = ti.field(float, shape=(num_envs, self.capacity))  # the static walls' part
         self.dx_mug = ti.Vector.field(3, float, shape=(num_envs, self.capacity))  # displacement by the mug
+        # each neighbour's _spiky_coef, from the density pass for the correction pass (same positions)
+        self.pair_coef = ti.field(float, shape=(num_envs, self.capacity, max_neighbours))
         self.lam = ti.field(float, shape=(num_envs, self.capacity))
         self.density = ti.field(float, shape=(num_envs, self.capacity))
         self.dx = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
@@ -157,7 +160,9 @@ class PBFSolver:
             j = grid.neighbours[i_env, i_p, k]
             rij = xi - x[i_env, j]
             rho += m * _poly6(rij.norm_sqr(), h)
-            g = (m / rho0) * _spiky_grad(rij, h)
+            coef = _spiky_coef(rij, h)
+            self.pair_coef[i_env, i_p, k] = coef
+            g = (m / rho0) * (coef * rij)
             grad_i += g
             sum_sq += g.norm_sqr()
         self.density[i_env, i_p] = rho
@@ -179,7 +184,7 @@ class PBFSolver:
             s = li + self.lam[i_env, j]
             if k_corr > 0:
                 s -= k_corr * (_poly6(rij.norm_sqr(), h) / self.w_dq) ** self.params.scorr_n
-            d += s * _spiky_grad(rij, h)
+            d += s * (self.pair_coef[i_env, i_p, k] * rij)
         d *= m / rho0
         d += li * self.boundary_grad[i_env, i_p]  # the walls push back
         n = d.norm()

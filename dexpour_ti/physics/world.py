@@ -117,7 +117,7 @@ class World:
         self.at_room_wall = ti.field(ti.i32, shape=B)  # particles against the room's walls at the step's end
         # the liquid
         if self.fluid_mode:
-            self.pbf = PBFSolver(B, N, cfg.particle_spacing, cfg.fluid)
+            self.pbf = PBFSolver(B, N, cfg.particle_spacing, cfg.fluid, cfg.fluid.max_neighbours)
             cell, max_nb = self.pbf.h, cfg.fluid.max_neighbours
         else:
             self.proxy = ProxySphereSolver(B, N, cfg.proxy_radius, cfg.proxy_friction, cfg.proxy_friction)
