@@ -93,7 +93,10 @@ class NeighbourGrid:
         self.sorted_pos = ti.Vector.field(3, ti.f32, shape=(num_envs, self.capacity))
         self.slot = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.num_blocks = -(-self.capacity // SCAN_BLOCK) if shared_scan else 1
-        self.candidates = ti.field(ti.i32, shape=(num_envs, self.num_blocks, MAX_CANDIDATES if shared_scan else 1))
+        # a cell's candidates (their particle indices and positions, copied in scan order) for the scan block
+        num_cand = MAX_CANDIDATES if shared_scan else 1
+        self.cand_index = ti.field(ti.i32, shape=(num_envs, self.num_blocks, num_cand))
+        self.cand_pos = ti.Vector.field(3, ti.f32, shape=(num_envs, self.num_blocks, num_cand))
         self.num_neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.neighbours = ti.field(ti.i32, shape=(num_envs, self.capacity, max_neighbours))
         self.overflow = ti.field(ti.i32, shape=num_envs)
@@ -231,7 +234,9 @@ class NeighbourGrid:
                     found = 0
                     if num_cand <= MAX_CANDIDATES:
                         for m in range(num_cand):
-                            found = self._func_offer_sorted(i_env, i_p, xi, self.candidates[i_env, i_b, m], r2, found)
+                            j = self.cand_index[i_env, i_b, m]
+                            near = j != i_p and (self.cand_pos[i_env, i_b, m] - xi).norm_sqr() < r2
+                            found = self._func_offer(i_env, i_p, j, near, found)
                     else:  # a crowded cell: each particle scans the 27 cells itself
                         found = self._func_scan(i_env, i_p, xi, mask, r2)
                     self._func_close(i_env, i_p, found)
@@ -268,8 +273,8 @@ class NeighbourGrid:
 
     @ti.func
     def _func_gather(self, i_env, i_b, c0, mask):
-        """The slot-sorted indices of the particles in the 27 cells around cell c0, in scan order (cell by
-        cell, each slot in order, other cells' particles rejected by key), into block i_b's candidates.
+        """The particles in the 27 cells around cell c0, in scan order (cell by cell, each slot in order,
+        other cells' particles rejected by key): their indices and positions into block i_b's candidates.
         Returns their count (more than MAX_CANDIDATES: only that many kept)."""
         n = 0
         for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
@@ -277,6 +282,7 @@ class NeighbourGrid:
             for k in range(start, end):
                 if self.sorted_key[i_env, k] == key:
                     if n < MAX_CANDIDATES:
-                        self.candidates[i_env, i_b, n] = k
+                        self.cand_index[i_env, i_b, n] = self.sorted_index[i_env, k]
+                        self.cand_pos[i_env, i_b, n] = self.sorted_pos[i_env, k]
                     n += 1
         return n

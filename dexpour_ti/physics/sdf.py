@@ -67,7 +67,7 @@ def cup_cavity_sdf(p, inner_radius, outer_radius, height, bottom):
     Positive while inside the cavity; the normal points into the cavity. Above the rim the solid's
     SDF applies (the rim's top face), so liquid can leave over the rim.
     """
-    d, n = cup_sdf(p, inner_radius, outer_radius, height, bottom)
+    d, n = 0.0, ti.Vector([0.0, 0.0, 1.0])
     if p[2] < height:
         rho, e = radial(p)
         d_wall = inner_radius - rho
@@ -75,7 +75,9 @@ def cup_cavity_sdf(p, inner_radius, outer_radius, height, bottom):
         if d_wall < d_bot:
             d, n = d_wall, -e
         else:
-            d, n = d_bot, ti.Vector([0.0, 0.0, 1.0])
+            d = d_bot
+    else:
+        d, n = cup_sdf(p, inner_radius, outer_radius, height, bottom)
     return d, n
 
 

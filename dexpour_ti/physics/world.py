@@ -303,14 +303,16 @@ class World:
                 d, n = self.static_sdf(i_env, xi, which)
             else:  # the stand and the bowl only within reach of their axis (exact: farther, d > r for both)
                 a = xi - self.bowl_pos[i_env]
-                if a[0] * a[0] + a[1] * a[1] < (self.bowl_reach + r) ** 2:
+                near = a[0] * a[0] + a[1] * a[1] < (self.bowl_reach + r) ** 2
+                if ti.static(which == 2 and self.has_bowl):
+                    if self.side_bowl[i_env, i_p] == 1:  # in the bowl's cavity: its walls seen from inside
+                        b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
+                        q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
+                        d, n = sdf.cup_cavity_sdf(q, b_in, b_out, b_h, b_t)
+                    elif near:
+                        d, n = self.static_sdf(i_env, xi, which)
+                elif near:
                     d, n = self.static_sdf(i_env, xi, which)
-            if ti.static(which == 2 and self.has_bowl):
-                if self.side_bowl[i_env, i_p] == 1:
-                    b_in, b_out, b_h, b_t, b_z, b_sr = self.bowl_dims
-                    q = xi - self.bowl_pos[i_env] - ti.Vector([0.0, 0.0, b_z])
-                    d, n = sdf.cup_cavity_sdf(q, b_in, b_out,
-                                              b_h, b_t)
             if d < r:
                 self._func_push_out(i_env, i_p, xi, d, n)
         if ti.static(self.has_box):
@@ -350,9 +352,11 @@ class World:
             lin = -self.particle_mass[i_env] * self.pbf.dx_mug[i_env, i_p]
             ang = (xi - self.mug_com[i_env]).cross(lin)
         local = self.to_mug(i_env, xi, rot)
-        d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
+        d, n = 1e9, ti.Vector([0.0, 0.0, 1.0])
         if self.side_mug[i_env, i_p] == 1:
             d, n = sdf.cup_cavity_sdf(local, r_in, r_out, height, bottom)
+        else:
+            d, n = sdf.cup_sdf(local, r_in, r_out, height, bottom)
         if d < r:
             nw = rot @ n
             pc = xi - d * nw
