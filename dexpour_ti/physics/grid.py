@@ -82,6 +82,7 @@ class NeighbourGrid:
         self.table_size = _next_pow2(max(2 * self.capacity, 64))
         self.slot_count = ti.field(ti.i32, shape=(num_envs, self.table_size))
         self.slot_start = ti.field(ti.i32, shape=(num_envs, self.table_size))
+        self.slot_end = ti.field(ti.i32, shape=(num_envs, self.table_size))
         self.slot_fill = ti.field(ti.i32, shape=(num_envs, self.table_size))
         self.chunk = min(SCAN_CHUNK, self.table_size)  # the prefix sum's blocks of slots
         self.num_chunks = self.table_size // self.chunk
@@ -166,14 +167,15 @@ class NeighbourGrid:
     def _func_build_hashed(self, x: ti.template(), num_active: ti.template()):
         """A counting sort by slot, every stage parallel within an env as well as over envs (a
         blocked prefix sum over the slots), then the neighbour scan of the 27 cells around each
-        particle. Within a slot the particles stay in index order, as a serial sort leaves them."""
+        particle. Within a slot the particles stay in index order, as a serial sort leaves them.
+        Six loops: each one a round trip through the thread pool, the counts are cleared by the last
+        loop that reads them (they start at zero) rather than by a loop of their own."""
         inv = 1.0 / self.cell_size
         mask = self.table_size - 1
         chunk = self.chunk
-        for i_env, k in ti.ndrange(self.num_envs, self.table_size):
-            self.slot_count[i_env, k] = 0
-            self.slot_fill[i_env, k] = 0
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):  # count: order-free integer sums
+            if i_p == 0:
+                self.overflow[i_env] = 0
             if i_p < num_active[i_env]:
                 c = ti.floor(x[i_env, i_p] * inv, ti.i32)
                 s = _hash(c, mask)
@@ -185,25 +187,22 @@ class NeighbourGrid:
             for k in range(i_c * chunk, (i_c + 1) * chunk):
                 acc += self.slot_count[i_env, k]
             self.chunk_start[i_env, i_c] = acc
-        for i_env in range(self.num_envs):  # the chunks' offsets (a short serial scan per env),
-            acc = 0
-            for i_c in range(self.num_chunks):
-                t = self.chunk_start[i_env, i_c]
-                self.chunk_start[i_env, i_c] = acc
-                acc += t
-            self.overflow[i_env] = 0
-        for i_env, i_c in ti.ndrange(self.num_envs, self.num_chunks):  # then each slot's start
-            acc = self.chunk_start[i_env, i_c]
+        for i_env, i_c in ti.ndrange(self.num_envs, self.num_chunks):  # then each slot's start (the
+            acc = 0  # chunk's offset: the totals of the chunks before it)
+            for i_o in range(i_c):
+                acc += self.chunk_start[i_env, i_o]
             for k in range(i_c * chunk, (i_c + 1) * chunk):
                 self.slot_start[i_env, k] = acc
                 acc += self.slot_count[i_env, k]
+                self.slot_end[i_env, k] = acc
+                self.slot_fill[i_env, k] = 0
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):  # scatter, in any order ...
             if i_p < num_active[i_env]:
                 s = self.slot[i_env, i_p]
                 self.sorted_index[i_env, self.slot_start[i_env, s] + ti.atomic_add(self.slot_fill[i_env, s], 1)] = i_p
         for i_env, k in ti.ndrange(self.num_envs, self.table_size):  # ... then each slot in index order
-            lo = self.slot_start[i_env, k]
-            for a in range(lo + 1, lo + self.slot_count[i_env, k]):  # insertion sort (a slot holds a few)
+            lo, hi = self.slot_start[i_env, k], self.slot_end[i_env, k]
+            for a in range(lo + 1, hi):  # insertion sort (a slot holds a few)
                 v = self.sorted_index[i_env, a]
                 b = a
                 while b > lo:
@@ -212,11 +211,11 @@ class NeighbourGrid:
                     self.sorted_index[i_env, b] = self.sorted_index[i_env, b - 1]
                     b -= 1
                 self.sorted_index[i_env, b] = v
-        for i_env, k in ti.ndrange(self.num_envs, self.capacity):  # slot-sorted copies
-            if k < num_active[i_env]:
-                i_p = self.sorted_index[i_env, k]
-                self.sorted_key[i_env, k] = _pack(self.cell[i_env, i_p])
-                self.sorted_pos[i_env, k] = x[i_env, i_p]
+            for a in range(lo, hi):  # slot-sorted copies
+                i_p = self.sorted_index[i_env, a]
+                self.sorted_key[i_env, a] = _pack(self.cell[i_env, i_p])
+                self.sorted_pos[i_env, a] = x[i_env, i_p]
+            self.slot_count[i_env, k] = 0  # zero for the next build
         r2 = self.cell_size * self.cell_size
         if ti.static(self.shared_scan):
             ti.loop_config(block_dim=SCAN_POOL_BLOCKS)
@@ -262,8 +261,7 @@ class NeighbourGrid:
         """Cell c's slot: its range [start, end) in the slot-sorted arrays, and the key that c's own
         particles carry there (a collision's other cells carry theirs)."""
         s = _hash(c, mask)
-        start = self.slot_start[i_env, s]
-        return start, start + self.slot_count[i_env, s], _pack(c)
+        return self.slot_start[i_env, s], self.slot_end[i_env, s], _pack(c)
 
     @ti.func
     def _func_offer_sorted(self, i_env, i_p, xi, k, r2, found):

@@ -220,11 +220,12 @@ class World:
 
     @ti.func
     def _func_predict(self, alpha):
-        for i_env in range(self.num_envs):
-            self._func_predict_begin(i_env)
+        """The particles first (they read the mug's pose at the start of the substep and nothing the
+        per-env part writes), then per env the start pose kept and the mug predicted: two loops."""
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             self._func_predict_particle(i_env, i_p)
         for i_env in range(self.num_envs):
+            self._func_predict_begin(i_env)
             self._func_predict_mug(i_env, alpha)
 
     @ti.func
@@ -506,10 +507,11 @@ class World:
 
     @ti.func
     def _func_velocities(self):
+        """The particles' and the mug's (independent: one loop)."""
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             self._func_velocity_particle(i_env, i_p)
-        for i_env in range(self.num_envs):
-            self._func_velocities_mug(i_env)
+            if i_p == 0:
+                self._func_velocities_mug(i_env)
 
     @ti.func
     def func_velocities_env(self, i_env):
