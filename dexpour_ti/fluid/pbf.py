@@ -21,7 +21,7 @@ import math
 import numpy as np
 import taichi as ti
 
-from dexpour_ti.physics import sdf
+from dexpour_ti.physics import pool, sdf
 from dexpour_ti.physics.config import FluidParams
 
 
@@ -121,6 +121,7 @@ class PBFSolver:
     def __init__(self, num_envs: int, capacity: int, spacing: float, params: FluidParams, max_neighbours: int) -> None:
         self.num_envs = num_envs
         self.capacity = max(capacity, 1)
+        self.particle_block = pool.block_dim(num_envs * self.capacity)  # CPU hand-outs of a particle loop
         self.params = params
         self.h = params.kernel_ratio * spacing
         self.mass, self.rho0, self.s0 = lattice_constants(spacing, params)
@@ -199,6 +200,7 @@ class PBFSolver:
     @ti.func
     def func_density(self, world: ti.template()):
         """Per particle: the walls' share of its density, then its density and lambda."""
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(world.num_envs, world.capacity):
             if i_p < world.num_active[i_env]:
                 self.func_boundary_particle(world, i_env, i_p)
@@ -208,6 +210,7 @@ class PBFSolver:
     def func_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template(), scorr_scale):
         """Every particle's correction into dx (Jacobi: from the positions as they are, moved by the caller
         afterwards)."""
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
                 self.dx[i_env, i_p] = self.func_delta_particle(x, grid, i_env, i_p, scorr_scale)
@@ -308,6 +311,7 @@ class PBFSolver:
         the static walls' virtual particles (at rest, density rho0: their share is -v_i rho_b / rho0,
         with the walls' own coefficient FluidParams.wall_viscosity; cf. Akinci et al. 2012)."""
         h, m = self.h, self.mass
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
                 acc = ti.Vector.zero(float, 3)
@@ -317,6 +321,7 @@ class PBFSolver:
                     acc += (v[i_env, j] - v[i_env, i_p]) * w * m / ti.max(self.density[i_env, j], 1e-6)
                 self.dv[i_env, i_p] = self.params.xsph_c * acc - self.params.wall_viscosity * v[i_env, i_p] * (
                     self.boundary_rho_static[i_env, i_p] / self.rho0)
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < num_active[i_env]:
                 v[i_env, i_p] += self.dv[i_env, i_p]

@@ -47,6 +47,7 @@ class LiquidAccounting:
             for i_p in range(n):
                 acc += ti.cast(self.world.x[i_env, i_p], ti.f64)
             self.centroid[i_env] = ti.cast(acc / ti.max(n, 1), ti.f32)
+        ti.loop_config(block_dim=self.world.particle_block)
         for i_env, i_p in ti.ndrange(self.world.num_envs, self.world.capacity):
             if i_p < self.world.num_active[i_env]:
                 xi = self.world.x[i_env, i_p]

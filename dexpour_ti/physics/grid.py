@@ -20,6 +20,8 @@ hashing at that size; the lists are then in particle order.
 
 import taichi as ti
 
+from dexpour_ti.physics import pool
+
 BRUTE_FORCE_MAX = 96
 """Capacities up to this use the all-pairs search."""
 SCAN_CHUNK = 128
@@ -80,6 +82,8 @@ class NeighbourGrid:
         self.max_neighbours = max_neighbours
         self.brute_force = self.capacity <= BRUTE_FORCE_MAX
         self.table_size = _next_pow2(max(2 * self.capacity, 64))
+        self.particle_block = pool.block_dim(num_envs * self.capacity)  # CPU hand-outs of a particle loop
+        self.slot_block = pool.block_dim(num_envs * self.table_size)
         self.slot_count = ti.field(ti.i32, shape=(num_envs, self.table_size))
         self.slot_start = ti.field(ti.i32, shape=(num_envs, self.table_size))
         self.slot_end = ti.field(ti.i32, shape=(num_envs, self.table_size))
@@ -121,9 +125,11 @@ class NeighbourGrid:
     @ti.func
     def _func_build_all_pairs(self, x: ti.template(), num_active: ti.template()):
         """Every pair closer than the cell size, in particle order (small capacities)."""
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p == 0:
                 self.overflow[i_env] = 0
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             self._func_all_pairs_particle(x, num_active, i_env, i_p)
 
@@ -173,6 +179,7 @@ class NeighbourGrid:
         inv = 1.0 / self.cell_size
         mask = self.table_size - 1
         chunk = self.chunk
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):  # count: order-free integer sums
             if i_p == 0:
                 self.overflow[i_env] = 0
@@ -196,10 +203,12 @@ class NeighbourGrid:
                 acc += self.slot_count[i_env, k]
                 self.slot_end[i_env, k] = acc
                 self.slot_fill[i_env, k] = 0
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):  # scatter, in any order ...
             if i_p < num_active[i_env]:
                 s = self.slot[i_env, i_p]
                 self.sorted_index[i_env, self.slot_start[i_env, s] + ti.atomic_add(self.slot_fill[i_env, s], 1)] = i_p
+        ti.loop_config(block_dim=self.slot_block)
         for i_env, k in ti.ndrange(self.num_envs, self.table_size):  # ... then each slot in index order
             lo, hi = self.slot_start[i_env, k], self.slot_end[i_env, k]
             for a in range(lo + 1, hi):  # insertion sort (a slot holds a few)
@@ -240,6 +249,7 @@ class NeighbourGrid:
                         found = self._func_scan(i_env, i_p, xi, mask, r2)
                     self._func_close(i_env, i_p, found)
         else:
+            ti.loop_config(block_dim=self.particle_block)
             for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
                 if i_p < num_active[i_env]:
                     self._func_close(i_env, i_p, self._func_scan(i_env, i_p, x[i_env, i_p], mask, r2))

@@ -448,6 +448,7 @@ class SphereContacts:
         """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction dx, the static shapes,
         the spheres, the mug (two-way). Each stage reads only this particle and bodies that none of
         them moves, so one launch does what four did."""
+        ti.loop_config(block_dim=self.world.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.world.capacity):
             self._func_particle(i_env, i_p, dx)
 

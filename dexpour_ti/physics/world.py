@@ -18,7 +18,7 @@ import taichi as ti
 
 from dexpour_ti.fluid.pbf import PBFSolver
 from dexpour_ti.fluid.proxy_spheres import ProxySphereSolver, positional_friction
-from dexpour_ti.physics import math3d, sdf, state
+from dexpour_ti.physics import math3d, pool, sdf, state
 from dexpour_ti.physics.config import Liquid, WorldConfig
 from dexpour_ti.physics.grid import NeighbourGrid
 
@@ -129,6 +129,7 @@ class World:
         self.mu_ps_s = cfg.particle_friction if self.fluid_mode else cfg.static_friction
         self.mu_ps_k = cfg.particle_friction if self.fluid_mode else cfg.dynamic_friction
         self.time = 0.0
+        self.particle_block = pool.block_dim(self.num_envs * self.capacity)  # CPU hand-outs of a particle loop
         self._init_state()
 
     # ================================================================== helpers (ti.func)
@@ -222,6 +223,7 @@ class World:
     def _func_predict(self, alpha):
         """The particles first (they read the mug's pose at the start of the substep and nothing the
         per-env part writes), then per env the start pose kept and the mug predicted: two loops."""
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             self._func_predict_particle(i_env, i_p)
         for i_env in range(self.num_envs):
@@ -470,6 +472,7 @@ class World:
         """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction dx, the static shapes,
         the mug (two-way). Each stage reads only this particle and bodies that none of them moves, so
         one loop does what three did."""
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < self.num_active[i_env]:
                 self.x[i_env, i_p] += dx[i_env, i_p]
@@ -508,6 +511,7 @@ class World:
     @ti.func
     def _func_velocities(self):
         """The particles' and the mug's (independent: one loop)."""
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             self._func_velocity_particle(i_env, i_p)
             if i_p == 0:
@@ -556,6 +560,7 @@ class World:
             if not ok:
                 self.blown_up[i_env] = 1
         at_wall = lim - self.radius - 1e-4
+        ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             if i_p < self.num_active[i_env]:
                 xi = self.x[i_env, i_p]
@@ -607,6 +612,7 @@ class World:
             self.pbf.func_density(self)
             self.pbf.func_delta(self.x, self.num_active, self.grid, scorr_scale)
         else:
+            ti.loop_config(block_dim=self.particle_block)
             for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
                 self.proxy.func_contacts_particle(self.x, self.x_prev, self.num_active, self.grid, i_env, i_p)
 
