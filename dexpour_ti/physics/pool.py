@@ -31,3 +31,10 @@ def block_dim(items: int) -> int | None:
     threads = max(int(cfg.cpu_max_num_threads), 1)
     even = max(items / (threads * TASKS_PER_THREAD), 1.0)
     return int(min(MAX_BLOCK, max(MIN_BLOCK, 2 ** round(math.log2(even)))))
+
+
+def serial(num_envs: int) -> bool:
+    """Whether a loop over `num_envs` envs runs on the launching thread: with one env nothing can run
+    in parallel, and a loop through the pool costs a round trip (waking the workers, waiting for the
+    last; tens of microseconds, `bench/thread_pool.py`)."""
+    return num_envs == 1

@@ -130,6 +130,7 @@ class World:
         self.mu_ps_k = cfg.particle_friction if self.fluid_mode else cfg.dynamic_friction
         self.time = 0.0
         self.particle_block = pool.block_dim(self.num_envs * self.capacity)  # CPU hand-outs of a particle loop
+        self.env_serial = pool.serial(self.num_envs)  # a loop over the envs on the launching thread
         self._init_state()
 
     # ================================================================== helpers (ti.func)
@@ -205,6 +206,7 @@ class World:
     # ================================================================== kernels
     @ti.kernel
     def _kernel_begin_step(self):
+        ti.loop_config(serialize=self.env_serial)
         for i_env in range(self.num_envs):
             self.speed_capped[i_env] = 0
             self.overflowed[i_env] = 0
@@ -226,6 +228,7 @@ class World:
         ti.loop_config(block_dim=self.particle_block)
         for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
             self._func_predict_particle(i_env, i_p)
+        ti.loop_config(serialize=self.env_serial)
         for i_env in range(self.num_envs):
             self._func_predict_begin(i_env)
             self._func_predict_mug(i_env, alpha)
@@ -381,6 +384,7 @@ class World:
     def _func_mug_pass(self):
         """Serial per env, in a fixed order: the particles' impulses on the mug summed and applied, then
         the mug vs the static shapes."""
+        ti.loop_config(serialize=self.env_serial)
         for i_env in range(self.num_envs):
             if self.mug_kinematic[i_env] == 0:
                 lin, ang = self.func_particle_impulses_on_mug(i_env)
@@ -550,6 +554,7 @@ class World:
         """Mean static force on the mug and the per-env health check."""
         lim = self.cfg.world_half_extent
         vmax = self.cfg.max_speed
+        ti.loop_config(serialize=self.env_serial)
         for i_env in range(self.num_envs):
             self.mug_static_force[i_env] = self.mug_static_imp[i_env] * inv_force_scale
             c = self.mug_com[i_env]
