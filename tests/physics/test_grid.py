@@ -75,3 +75,26 @@ def test_overflow_is_counted_per_env():
     grid = _run(pts, 0.01, 8)
     assert grid.overflow.to_numpy().tolist() == [20 * (19 - 8), 0]
     assert np.all(grid.num_neighbours.to_numpy()[0] == 8)
+
+
+def test_a_rebuild_after_the_particles_moved_finds_the_new_lists():
+    """The build's slot counts are cleared by the last loop that reads them, not before counting: a
+    second build of the same grid, over moved particles and fewer of them, still equals the reference."""
+    rng = np.random.default_rng(11)
+    B, N, cell = 2, 400, 0.012
+    grid = NeighbourGrid(B, N, cell, 64)
+    x = ti.Vector.field(3, ti.f32, shape=(B, N))
+    n = ti.field(ti.i32, shape=B)
+    for active in (N, N // 2):
+        pts = rng.uniform(-0.05, 0.05, size=(B, N, 3)) + np.array([0.5, -0.2, 0.3])
+        x.from_numpy(pts.astype(np.float32))
+        n.from_numpy(np.full(B, active, np.int32))
+        grid.build(x, n)
+        counts, lists = grid.num_neighbours.to_numpy(), grid.neighbours.to_numpy()
+        assert counts[:, :active].mean() > 1
+        for b in range(B):
+            p = pts[b, :active]
+            d = np.linalg.norm(p[:, None] - p[None], axis=2)
+            for i in range(active):
+                ref = set(np.flatnonzero((d[i] < cell) & (np.arange(active) != i)))
+                assert set(lists[b, i, : counts[b, i]]) == ref
