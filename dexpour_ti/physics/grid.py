@@ -31,6 +31,9 @@ SCAN_BLOCK = 64
 SCAN_POOL_BLOCKS = 2
 """Scan blocks per hand-out of the CPU thread pool (its default, 32, would give one env of 8000 particles
 four hand-outs for two threads)."""
+REACH_MARGIN = 1e-3
+"""Relative margin on the squared cell size within which a candidate counts as in reach of a cell's
+particles (rounding in the distance tests is a few parts in 1e7)."""
 MAX_CANDIDATES = 256
 """Candidates of one cell (the particles of its 27 cells) kept for the next particles of that cell; a
 cell with more is scanned particle by particle."""
@@ -237,7 +240,7 @@ class NeighbourGrid:
                     xi = self.sorted_pos[i_env, i_s]
                     key0 = self.sorted_key[i_env, i_s]
                     if key0 != cached:
-                        num_cand = self._func_gather(i_env, i_b, self.cell[i_env, i_p], mask)
+                        num_cand = self._func_gather(i_env, i_b, self.cell[i_env, i_p], key0, mask, r2)
                         cached = key0
                     found = 0
                     if num_cand <= MAX_CANDIDATES:
@@ -280,17 +283,35 @@ class NeighbourGrid:
         return self._func_offer(i_env, i_p, j, j != i_p and (self.sorted_pos[i_env, k] - xi).norm_sqr() < r2, found)
 
     @ti.func
-    def _func_gather(self, i_env, i_b, c0, mask):
-        """The particles in the 27 cells around cell c0, in scan order (cell by cell, each slot in order,
-        other cells' particles rejected by key): their indices and positions into block i_b's candidates.
-        Returns their count (more than MAX_CANDIDATES: only that many kept)."""
+    def _func_gather(self, i_env, i_b, c0, key0, mask, r2):
+        """The particles in the 27 cells around cell c0 (key key0) that can be within reach of one of
+        c0's own, in scan order (cell by cell, each slot in order, other cells' particles rejected by
+        key): their indices and positions into block i_b's candidates. Returns their count (more than
+        MAX_CANDIDATES: only that many kept).
+
+        Reach is judged against the box bounding c0's particles (a few in a cell: a box much smaller
+        than the cell, whose 27 cells hold about six times the neighbours): a candidate at least the
+        cell size from that box fails the distance test for every one of them, so leaving it out
+        changes no list. The margin REACH_MARGIN keeps the judgement on the safe side of rounding."""
+        lo = ti.Vector([1e30, 1e30, 1e30])
+        hi = -lo
+        s0 = _hash(c0, mask)
+        for k in range(self.slot_start[i_env, s0], self.slot_end[i_env, s0]):
+            if self.sorted_key[i_env, k] == key0:
+                p = self.sorted_pos[i_env, k]
+                lo = ti.min(lo, p)
+                hi = ti.max(hi, p)
+        reach2 = r2 * (1.0 + REACH_MARGIN)
         n = 0
         for off in ti.static(ti.grouped(ti.ndrange((-1, 2), (-1, 2), (-1, 2)))):
             start, end, key = self._func_slot_range(i_env, c0 + off, mask)
             for k in range(start, end):
                 if self.sorted_key[i_env, k] == key:
-                    if n < MAX_CANDIDATES:
-                        self.cand_index[i_env, i_b, n] = self.sorted_index[i_env, k]
-                        self.cand_pos[i_env, i_b, n] = self.sorted_pos[i_env, k]
-                    n += 1
+                    p = self.sorted_pos[i_env, k]
+                    e = ti.max(ti.max(lo - p, p - hi), 0.0)  # per axis, how far p lies outside the box
+                    if e.norm_sqr() < reach2:
+                        if n < MAX_CANDIDATES:
+                            self.cand_index[i_env, i_b, n] = self.sorted_index[i_env, k]
+                            self.cand_pos[i_env, i_b, n] = p
+                        n += 1
         return n
