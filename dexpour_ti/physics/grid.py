@@ -309,9 +309,8 @@ class NeighbourGrid:
                 if self.sorted_key[i_env, k] == key:
                     p = self.sorted_pos[i_env, k]
                     e = ti.max(ti.max(lo - p, p - hi), 0.0)  # per axis, how far p lies outside the box
-                    if e.norm_sqr() < reach2:
-                        if n < MAX_CANDIDATES:
-                            self.cand_index[i_env, i_b, n] = self.sorted_index[i_env, k]
-                            self.cand_pos[i_env, i_b, n] = p
-                        n += 1
+                    if n < MAX_CANDIDATES:  # written either way, kept by the outcome (no branch on it)
+                        self.cand_index[i_env, i_b, n] = self.sorted_index[i_env, k]
+                        self.cand_pos[i_env, i_b, n] = p
+                    n += ti.select(e.norm_sqr() < reach2, 1, 0)
         return n
