@@ -116,6 +116,7 @@ class PBFSolver:
         num_envs, capacity: particle array shape.
         spacing: particle spacing d [m].
         params: FluidParams.
+        max_neighbours: the neighbour lists' capacity (one kernel-gradient factor kept per list entry).
     """
 
     def __init__(self, num_envs: int, capacity: int, spacing: float, params: FluidParams, max_neighbours: int) -> None:
