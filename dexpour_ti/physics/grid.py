@@ -7,9 +7,10 @@ orders the particles by slot, so that the neighbour lists, and every sum over th
 same order on every run: the simulation is deterministic.
 A hash collision brings foreign cells' particles into a slot; they are rejected by comparing cells.
 On the CPU the scan then walks the particles in slot order, in blocks: one cell's particles follow one
-another and share the candidates gathered once from its 27 cells, each candidate tested without a
-branch. On a GPU each particle's thread scans its 27 cells itself. The lists, in the same order, are
-those of a scan particle by particle.
+another and share the candidates gathered once from its 27 cells (only those within reach of the box
+bounding the cell's particles), each candidate tested without a branch. On a GPU each particle's
+thread scans its 27 cells itself. The lists, in the same order, are those of a scan particle by
+particle.
 When a particle has more than `max_neighbours` neighbours, the extra ones are counted in
 `overflow[env]` (and reported by the world) rather than silently dropped.
 
