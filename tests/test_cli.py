@@ -31,6 +31,7 @@ SCRIPTS = {
     "bench/kinematics.py": ("backend", "json"),
     "bench/train_cost.py": ("backend", "json", "device"),
     "bench/thread_pool.py": ("backend", "json"),
+    "bench/neighbour_scan.py": ("backend", "json"),
     "bench/sweep_packing.py": ("backend", "json"),
 }
 BAD = {"backend": "taichi-gpu", "liquid": "water", "seed": "five", "device": "tpu"}

@@ -26,7 +26,9 @@ from dexpour_ti.physics import pool
 BRUTE_FORCE_MAX = 96
 """Capacities up to this use the all-pairs search."""
 SCAN_CHUNK = 128
-"""Slots per block of the prefix sum (a power of two, as the table size is)."""
+"""Slots per block of the prefix sum (a power of two, as the table size is); more in a larger table."""
+MAX_CHUNKS = 128
+"""Blocks of the prefix sum per env at most: each block sums the totals of the blocks before it."""
 SCAN_BLOCK = 64
 """Particles per block of the neighbour scan (slot order: one cell's particles follow one another)."""
 SCAN_POOL_BLOCKS = 2
@@ -92,9 +94,9 @@ class NeighbourGrid:
         self.slot_start = ti.field(ti.i32, shape=(num_envs, self.table_size))
         self.slot_end = ti.field(ti.i32, shape=(num_envs, self.table_size))
         self.slot_fill = ti.field(ti.i32, shape=(num_envs, self.table_size))
-        self.chunk = min(SCAN_CHUNK, self.table_size)  # the prefix sum's blocks of slots
+        self.chunk = min(max(SCAN_CHUNK, self.table_size // MAX_CHUNKS), self.table_size)  # prefix-sum blocks
         self.num_chunks = self.table_size // self.chunk
-        self.chunk_start = ti.field(ti.i32, shape=(num_envs, self.num_chunks))
+        self.chunk_total = ti.field(ti.i32, shape=(num_envs, self.num_chunks))
         self.sorted_index = ti.field(ti.i32, shape=(num_envs, self.capacity))
         self.cell = ti.Vector.field(3, ti.i32, shape=(num_envs, self.capacity))
         # slot-sorted copies (contiguous reads in the neighbour scan): packed cell key and position
@@ -197,11 +199,11 @@ class NeighbourGrid:
             acc = 0
             for k in range(i_c * chunk, (i_c + 1) * chunk):
                 acc += self.slot_count[i_env, k]
-            self.chunk_start[i_env, i_c] = acc
+            self.chunk_total[i_env, i_c] = acc
         for i_env, i_c in ti.ndrange(self.num_envs, self.num_chunks):  # then each slot's start (the
             acc = 0  # chunk's offset: the totals of the chunks before it)
             for i_o in range(i_c):
-                acc += self.chunk_start[i_env, i_o]
+                acc += self.chunk_total[i_env, i_o]
             for k in range(i_c * chunk, (i_c + 1) * chunk):
                 self.slot_start[i_env, k] = acc
                 acc += self.slot_count[i_env, k]

@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 
 TASKS_PER_THREAD = 16
-"""Hand-outs per CPU thread that a particle loop is cut into (the last one waits for at most one)."""
+"""Hand-outs per CPU thread that a particle loop is cut into: at the loop's end a thread waits at most one
+hand-out, 1/16 of its share, for the other."""
 MIN_BLOCK, MAX_BLOCK = 32, 512
 """Bounds on a block [iterations]: Taichi's default, and a block that still balances small batches.
 A block is a power of two (as Taichi requires)."""

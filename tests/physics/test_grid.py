@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import taichi as ti
 
-from dexpour_ti.physics.grid import BRUTE_FORCE_MAX, MAX_CANDIDATES, NeighbourGrid
+from dexpour_ti.physics.grid import BRUTE_FORCE_MAX, MAX_CANDIDATES, MAX_CHUNKS, SCAN_CHUNK, NeighbourGrid
 
 
 def _run(points: np.ndarray, cell: float, max_nb: int, shared_scan: bool | None = None):
@@ -98,3 +98,21 @@ def test_a_rebuild_after_the_particles_moved_finds_the_new_lists():
             for i in range(active):
                 ref = set(np.flatnonzero((d[i] < cell) & (np.arange(active) != i)))
                 assert set(lists[b, i, : counts[b, i]]) == ref
+
+
+def test_a_large_table_sums_its_prefix_in_at_most_max_chunks():
+    """Past 8192 particles the table's prefix sum keeps MAX_CHUNKS blocks, each wider than SCAN_CHUNK (a
+    block sums the totals of those before it): the lists still equal the reference."""
+    rng = np.random.default_rng(13)
+    num, cell = 9000, 0.01
+    pts = rng.uniform(0.0, 0.2, size=(1, num, 3)) + np.array([0.3, -0.1, 0.2])
+    grid = _run(pts, cell, 64)
+    assert grid.num_chunks == MAX_CHUNKS and grid.chunk > SCAN_CHUNK
+    counts, lists = grid.num_neighbours.to_numpy()[0], grid.neighbours.to_numpy()[0]
+    assert counts.mean() > 1
+    p = pts[0]
+    for lo in range(0, num, 1000):
+        d = np.linalg.norm(p[lo:lo + 1000, None] - p[None], axis=2)
+        for i in range(lo, min(lo + 1000, num)):
+            ref = set(np.flatnonzero((d[i - lo] < cell) & (np.arange(num) != i)))
+            assert set(lists[i, : counts[i]]) == ref
