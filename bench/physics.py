@@ -16,6 +16,10 @@ every 10th step), the substeps between evaluations of the robot's mass matrix an
 stages, CouplerConfig.loops; the profile of "stages" gives each stage its own line), the 23 x 23 factors per env
 and control step (mean over the same steps), and the deepest robot sphere in the mug's solid and in the floor (each env's worst
 over the run, checked every 10 steps: p99 and max over envs, mm).
+With --scene pour on the CPU (the step in one launch by a crew of workers, dexpour_ti.physics.pool.Crew)
+also crew_workers, crew_spins_per_step (the workers' polls at the stages' barriers, mean over every 10th
+step: busy time that does no work) and crew_workers_left_sampled (workers that left their step's crew,
+summed over those steps: more threads wanted the cores than there were).
 --profile prints Taichi's kernel profile to stderr and adds the ten costliest kernels to the JSON (each
 kernel's offloaded tasks summed).
 In fluid mode K sets the particle spacing so that a 70 % fill holds >= K particles; in proxy mode
@@ -127,6 +131,8 @@ def main(argv: list[str] | None = None) -> None:
     depth_mug = np.full(args.num_envs, -np.inf)
     depth_floor = np.full(args.num_envs, -np.inf)
     factors, locks, samples = 0, 0, 0
+    crew = getattr(world, "crew", None) if sc is None else None  # (the pour scene's step, on the CPU)
+    spins, left, crew_samples = 0, 0, 0
     t0, cpu0 = time.perf_counter(), time.process_time()
     for k in range(1, steps):
         advance(k)
@@ -134,6 +140,9 @@ def main(argv: list[str] | None = None) -> None:
             step_clamps = world.clamp_counts() if sc is None else sc.robot.clamp_counts()
             for name, count in step_clamps.items():
                 clamps[name] = clamps.get(name, 0) + int(count.sum())
+            if crew is not None:
+                spins, left = spins + int(crew.spins.to_numpy().sum()), left + crew.retired()
+                crew_samples += 1
         if sc is not None and (k % 10 == 0 or k == steps - 1):
             from dexpour_ti.robot.stress import sphere_depths
 
@@ -180,6 +189,10 @@ def main(argv: list[str] | None = None) -> None:
             out[f"depth_{name}_mm_max"] = round(float(d.max()) * 1e3, 3)
     else:
         out["kernel_launches_per_step"] = launches
+        if crew is not None:
+            out["crew_workers"] = crew.workers
+            out["crew_spins_per_step"] = round(spins / crew_samples)  # polls at barriers (busy, not working)
+            out["crew_workers_left_sampled"] = left  # workers that left their step's crew (cores oversubscribed)
     if args.profile:
         out["profile"] = top_kernels(10)
         with contextlib.redirect_stdout(sys.stderr):

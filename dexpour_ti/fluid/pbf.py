@@ -17,6 +17,7 @@ S0 = sum_k |grad_k C_i|^2 of an interior lattice particle, which makes them inde
 """
 
 import math
+import typing
 
 import numpy as np
 import taichi as ti
@@ -106,6 +107,13 @@ def _spiky_coef(rij, h):
     if 1e-9 < r < h:
         c = -45.0 / (math.pi * h**6) * (h - r) ** 2 / r
     return c
+
+
+class _Delta(typing.NamedTuple):
+    """The correction stage's inputs: the world (positions, lists) and this iteration's s_corr scale."""
+
+    world: typing.Any
+    scorr_scale: typing.Any
 
 
 @ti.data_oriented
@@ -199,22 +207,28 @@ class PBFSolver:
         return scale * d
 
     @ti.func
-    def func_density(self, world: ti.template()):
-        """Per particle: the walls' share of its density, then its density and lambda."""
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(world.num_envs, world.capacity):
-            if i_p < world.num_active[i_env]:
-                self.func_boundary_particle(world, i_env, i_p)
-                self.func_lambda_particle(world.x, world.grid, i_env, i_p)
+    def func_density(self, run: ti.template(), w, world: ti.template()):
+        """Per particle of `world`: the walls' share of its density, then its density and lambda (a stage
+        of `run`, pool.LOOPS or a crew's)."""
+        run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_density, world)
 
     @ti.func
-    def func_delta(self, x: ti.template(), num_active: ti.template(), grid: ti.template(), scorr_scale):
+    def _stage_density(self, i_env, i_p, world: ti.template()):
+        if i_p < world.num_active[i_env]:
+            self.func_boundary_particle(world, i_env, i_p)
+            self.func_lambda_particle(world.x, world.grid, i_env, i_p)
+
+    @ti.func
+    def func_delta(self, run: ti.template(), w, world: ti.template(), scorr_scale):
         """Every particle's correction into dx (Jacobi: from the positions as they are, moved by the caller
         afterwards)."""
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < num_active[i_env]:
-                self.dx[i_env, i_p] = self.func_delta_particle(x, grid, i_env, i_p, scorr_scale)
+        run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_delta,
+                       ti.static(_Delta(world, scorr_scale)))
+
+    @ti.func
+    def _stage_delta(self, i_env, i_p, arg: ti.template()):
+        if i_p < arg.world.num_active[i_env]:
+            self.dx[i_env, i_p] = self.func_delta_particle(arg.world.x, arg.world.grid, i_env, i_p, arg.scorr_scale)
 
     @ti.func
     def wall(self, d, n):
@@ -302,27 +316,29 @@ class PBFSolver:
         in the first iteration, 0 in the others (k_corr = scorr_k / S0 times it)."""
         return (dt / self.params.scorr_dt) ** 2 if iteration == 0 else 0.0
 
-    @ti.kernel
-    def xsph(self, x: ti.template(), v: ti.template(), num_active: ti.template(), grid: ti.template()):
-        self.func_xsph(x, v, num_active, grid)
+    @ti.func
+    def func_xsph(self, run: ti.template(), w, world: ti.template()):
+        """XSPH viscosity (Eq. 17) on `world`'s particles: v_i += c sum_j (v_j - v_i) W_ij (m / rho_j), the
+        sum running on over the static walls' virtual particles (at rest, density rho0: their share is
+        -v_i rho_b / rho0, with the walls' own coefficient FluidParams.wall_viscosity; cf. Akinci et al.
+        2012). Two stages: every change from the velocities as they are, then applied."""
+        run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_xsph, world)
+        run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_xsph_apply, world)
 
     @ti.func
-    def func_xsph(self, x: ti.template(), v: ti.template(), num_active: ti.template(), grid: ti.template()):
-        """XSPH viscosity (Eq. 17): v_i += c sum_j (v_j - v_i) W_ij (m / rho_j), the sum running on over
-        the static walls' virtual particles (at rest, density rho0: their share is -v_i rho_b / rho0,
-        with the walls' own coefficient FluidParams.wall_viscosity; cf. Akinci et al. 2012)."""
+    def _stage_xsph(self, i_env, i_p, world: ti.template()):
         h, m = self.h, self.mass
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < num_active[i_env]:
-                acc = ti.Vector.zero(float, 3)
-                for k in range(grid.num_neighbours[i_env, i_p]):
-                    j = grid.neighbours[i_env, i_p, k]
-                    w = _poly6((x[i_env, i_p] - x[i_env, j]).norm_sqr(), h)
-                    acc += (v[i_env, j] - v[i_env, i_p]) * w * m / ti.max(self.density[i_env, j], 1e-6)
-                self.dv[i_env, i_p] = self.params.xsph_c * acc - self.params.wall_viscosity * v[i_env, i_p] * (
-                    self.boundary_rho_static[i_env, i_p] / self.rho0)
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < num_active[i_env]:
-                v[i_env, i_p] += self.dv[i_env, i_p]
+        x, v = ti.static(world.x, world.v)
+        if i_p < world.num_active[i_env]:
+            acc = ti.Vector.zero(float, 3)
+            for k in range(world.grid.num_neighbours[i_env, i_p]):
+                j = world.grid.neighbours[i_env, i_p, k]
+                w = _poly6((x[i_env, i_p] - x[i_env, j]).norm_sqr(), h)
+                acc += (v[i_env, j] - v[i_env, i_p]) * w * m / ti.max(self.density[i_env, j], 1e-6)
+            self.dv[i_env, i_p] = self.params.xsph_c * acc - self.params.wall_viscosity * v[i_env, i_p] * (
+                self.boundary_rho_static[i_env, i_p] / self.rho0)
+
+    @ti.func
+    def _stage_xsph_apply(self, i_env, i_p, world: ti.template()):
+        if i_p < world.num_active[i_env]:
+            world.v[i_env, i_p] += self.dv[i_env, i_p]

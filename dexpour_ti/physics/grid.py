@@ -19,6 +19,8 @@ testing every pair instead: parallel over envs x particles with no serial sort, 
 hashing at that size; the lists are then in particle order.
 """
 
+import typing
+
 import taichi as ti
 
 from dexpour_ti.physics import pool
@@ -40,6 +42,13 @@ particles (rounding in the distance tests is a few parts in 1e7)."""
 MAX_CANDIDATES = 256
 """Candidates of one cell (the particles of its 27 cells) kept for the next particles of that cell; a
 cell with more is scanned particle by particle."""
+
+
+class _Input(typing.NamedTuple):
+    """A build's inputs, handed to its stages."""
+
+    x: typing.Any
+    num_active: typing.Any
 
 
 def _next_pow2(n: int) -> int:
@@ -118,30 +127,44 @@ class NeighbourGrid:
 
     @ti.kernel
     def _kernel_build(self, x: ti.template(), num_active: ti.template()):
-        self.func_build(x, num_active)
+        self.func_build(pool.LOOPS, 0, x, num_active)
 
     @ti.func
-    def func_build(self, x: ti.template(), num_active: ti.template()):
-        """`build`'s parallel loops, for a caller's kernel to run among its own (one launch)."""
-        if ti.static(self.brute_force):
-            self._func_build_all_pairs(x, num_active)
+    def func_build(self, run: ti.template(), w, x: ti.template(), num_active: ti.template()):
+        """`build`'s stages, for a caller's kernel to run among its own: as parallel loops (run =
+        pool.LOOPS) or by worker w of a pool.Crew."""
+        inp = ti.static(_Input(x, num_active))
+        if ti.static(self.brute_force):  # every pair closer than the cell size, in particle order
+            run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_clear_overflow, inp)
+            run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_all_pairs, inp)
         else:
-            self._func_build_hashed(x, num_active)
+            # a counting sort by slot, every stage parallel within an env as well as over envs (a blocked
+            # prefix sum over the slots), then the neighbour scan of the 27 cells around each particle.
+            # Within a slot the particles stay in index order, as a serial sort leaves them. Six stages:
+            # the counts are cleared by the last stage that reads them (they start at zero) rather than
+            # by a stage of their own.
+            run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_count, inp)
+            run.func_stage(w, self.num_envs, self.num_chunks, None, self._stage_chunk_total, inp)
+            run.func_stage(w, self.num_envs, self.num_chunks, None, self._stage_slot_starts, inp)
+            run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_scatter, inp)
+            run.func_stage(w, self.num_envs, self.table_size, self.slot_block, self._stage_slot_sort, inp)
+            if ti.static(self.shared_scan):
+                run.func_stage(w, self.num_envs, self.num_blocks, SCAN_POOL_BLOCKS, self._stage_scan_block, inp)
+            else:
+                run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_scan_particle, inp)
 
     @ti.func
-    def _func_build_all_pairs(self, x: ti.template(), num_active: ti.template()):
-        """Every pair closer than the cell size, in particle order (small capacities)."""
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p == 0:
-                self.overflow[i_env] = 0
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            self._func_all_pairs_particle(x, num_active, i_env, i_p)
+    def _stage_clear_overflow(self, i_env, i_p, inp: ti.template()):
+        if i_p == 0:
+            self.overflow[i_env] = 0
+
+    @ti.func
+    def _stage_all_pairs(self, i_env, i_p, inp: ti.template()):
+        self._func_all_pairs_particle(inp.x, inp.num_active, i_env, i_p)
 
     @ti.func
     def func_build_all_pairs_env(self, x: ti.template(), num_active: ti.template(), i_env):
-        """`_func_build_all_pairs` for env i_env alone (the per-env layout)."""
+        """The all-pairs lists for env i_env alone (the per-env layout)."""
         self.overflow[i_env] = 0
         for i_p in range(self.capacity):
             self._func_all_pairs_particle(x, num_active, i_env, i_p)
@@ -176,89 +199,98 @@ class NeighbourGrid:
             ti.atomic_add(self.overflow[i_env], found - self.max_neighbours)
 
     @ti.func
-    def _func_build_hashed(self, x: ti.template(), num_active: ti.template()):
-        """A counting sort by slot, every stage parallel within an env as well as over envs (a
-        blocked prefix sum over the slots), then the neighbour scan of the 27 cells around each
-        particle. Within a slot the particles stay in index order, as a serial sort leaves them.
-        Six loops: each one a round trip through the thread pool, the counts are cleared by the last
-        loop that reads them (they start at zero) rather than by a loop of their own."""
-        inv = 1.0 / self.cell_size
+    def _stage_count(self, i_env, i_p, inp: ti.template()):
+        """Each particle's cell and slot, counted into the slot: order-free integer sums."""
+        if i_p == 0:
+            self.overflow[i_env] = 0
+        if i_p < inp.num_active[i_env]:
+            c = ti.floor(inp.x[i_env, i_p] * (1.0 / self.cell_size), ti.i32)
+            s = _hash(c, self.table_size - 1)
+            self.cell[i_env, i_p] = c
+            self.slot[i_env, i_p] = s
+            ti.atomic_add(self.slot_count[i_env, s], 1)
+
+    @ti.func
+    def _stage_chunk_total(self, i_env, i_c, inp: ti.template()):
+        """The prefix sum's first half: each chunk's total."""
+        acc = 0
+        for k in range(i_c * self.chunk, (i_c + 1) * self.chunk):
+            acc += self.slot_count[i_env, k]
+        self.chunk_total[i_env, i_c] = acc
+
+    @ti.func
+    def _stage_slot_starts(self, i_env, i_c, inp: ti.template()):
+        """Then each slot's start: the chunk's offset (the totals of the chunks before it) and the counts
+        before it in the chunk."""
+        acc = 0
+        for i_o in range(i_c):
+            acc += self.chunk_total[i_env, i_o]
+        for k in range(i_c * self.chunk, (i_c + 1) * self.chunk):
+            self.slot_start[i_env, k] = acc
+            acc += self.slot_count[i_env, k]
+            self.slot_end[i_env, k] = acc
+            self.slot_fill[i_env, k] = 0
+
+    @ti.func
+    def _stage_scatter(self, i_env, i_p, inp: ti.template()):
+        """Each particle into its slot's range, in any order ..."""
+        if i_p < inp.num_active[i_env]:
+            s = self.slot[i_env, i_p]
+            self.sorted_index[i_env, self.slot_start[i_env, s] + ti.atomic_add(self.slot_fill[i_env, s], 1)] = i_p
+
+    @ti.func
+    def _stage_slot_sort(self, i_env, k, inp: ti.template()):
+        """... then each slot in index order (an insertion sort: a slot holds a few), with the slot-sorted
+        copies of the keys and positions; the slot's count cleared for the next build."""
+        lo, hi = self.slot_start[i_env, k], self.slot_end[i_env, k]
+        for a in range(lo + 1, hi):
+            v = self.sorted_index[i_env, a]
+            b = a
+            while b > lo:
+                if self.sorted_index[i_env, b - 1] < v:
+                    break
+                self.sorted_index[i_env, b] = self.sorted_index[i_env, b - 1]
+                b -= 1
+            self.sorted_index[i_env, b] = v
+        for a in range(lo, hi):
+            i_p = self.sorted_index[i_env, a]
+            self.sorted_key[i_env, a] = _pack(self.cell[i_env, i_p])
+            self.sorted_pos[i_env, a] = inp.x[i_env, i_p]
+        self.slot_count[i_env, k] = 0
+
+    @ti.func
+    def _stage_scan_block(self, i_env, i_b, inp: ti.template()):
+        """The scan of block i_b of the particles in slot order: one cell's 27-cell candidates (slot-sorted
+        positions, in scan order) gathered once serve all its particles."""
         mask = self.table_size - 1
-        chunk = self.chunk
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):  # count: order-free integer sums
-            if i_p == 0:
-                self.overflow[i_env] = 0
-            if i_p < num_active[i_env]:
-                c = ti.floor(x[i_env, i_p] * inv, ti.i32)
-                s = _hash(c, mask)
-                self.cell[i_env, i_p] = c
-                self.slot[i_env, i_p] = s
-                ti.atomic_add(self.slot_count[i_env, s], 1)
-        for i_env, i_c in ti.ndrange(self.num_envs, self.num_chunks):  # prefix sum: each chunk's total,
-            acc = 0
-            for k in range(i_c * chunk, (i_c + 1) * chunk):
-                acc += self.slot_count[i_env, k]
-            self.chunk_total[i_env, i_c] = acc
-        for i_env, i_c in ti.ndrange(self.num_envs, self.num_chunks):  # then each slot's start (the
-            acc = 0  # chunk's offset: the totals of the chunks before it)
-            for i_o in range(i_c):
-                acc += self.chunk_total[i_env, i_o]
-            for k in range(i_c * chunk, (i_c + 1) * chunk):
-                self.slot_start[i_env, k] = acc
-                acc += self.slot_count[i_env, k]
-                self.slot_end[i_env, k] = acc
-                self.slot_fill[i_env, k] = 0
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):  # scatter, in any order ...
-            if i_p < num_active[i_env]:
-                s = self.slot[i_env, i_p]
-                self.sorted_index[i_env, self.slot_start[i_env, s] + ti.atomic_add(self.slot_fill[i_env, s], 1)] = i_p
-        ti.loop_config(block_dim=self.slot_block)
-        for i_env, k in ti.ndrange(self.num_envs, self.table_size):  # ... then each slot in index order
-            lo, hi = self.slot_start[i_env, k], self.slot_end[i_env, k]
-            for a in range(lo + 1, hi):  # insertion sort (a slot holds a few)
-                v = self.sorted_index[i_env, a]
-                b = a
-                while b > lo:
-                    if self.sorted_index[i_env, b - 1] < v:
-                        break
-                    self.sorted_index[i_env, b] = self.sorted_index[i_env, b - 1]
-                    b -= 1
-                self.sorted_index[i_env, b] = v
-            for a in range(lo, hi):  # slot-sorted copies
-                i_p = self.sorted_index[i_env, a]
-                self.sorted_key[i_env, a] = _pack(self.cell[i_env, i_p])
-                self.sorted_pos[i_env, a] = x[i_env, i_p]
-            self.slot_count[i_env, k] = 0  # zero for the next build
         r2 = self.cell_size * self.cell_size
-        if ti.static(self.shared_scan):
-            ti.loop_config(block_dim=SCAN_POOL_BLOCKS)
-            for i_env, i_b in ti.ndrange(self.num_envs, self.num_blocks):  # the scan, block by block:
-                lo = i_b * SCAN_BLOCK
-                cached = -1  # the block's particles in slot order; one cell's 27-cell candidates
-                num_cand = 0  # (slot-sorted positions, in scan order) serve all its particles
-                for i_s in range(lo, ti.min(lo + SCAN_BLOCK, num_active[i_env])):
-                    i_p = self.sorted_index[i_env, i_s]
-                    xi = self.sorted_pos[i_env, i_s]
-                    key0 = self.sorted_key[i_env, i_s]
-                    if key0 != cached:
-                        num_cand = self._func_gather(i_env, i_b, self.cell[i_env, i_p], key0, mask, r2)
-                        cached = key0
-                    found = 0
-                    if num_cand <= MAX_CANDIDATES:
-                        for m in range(num_cand):
-                            j = self.cand_index[i_env, i_b, m]
-                            near = j != i_p and (self.cand_pos[i_env, i_b, m] - xi).norm_sqr() < r2
-                            found = self._func_offer(i_env, i_p, j, near, found)
-                    else:  # a crowded cell: each particle scans the 27 cells itself
-                        found = self._func_scan(i_env, i_p, xi, mask, r2)
-                    self._func_close(i_env, i_p, found)
-        else:
-            ti.loop_config(block_dim=self.particle_block)
-            for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-                if i_p < num_active[i_env]:
-                    self._func_close(i_env, i_p, self._func_scan(i_env, i_p, x[i_env, i_p], mask, r2))
+        lo = i_b * SCAN_BLOCK
+        cached = -1
+        num_cand = 0
+        for i_s in range(lo, ti.min(lo + SCAN_BLOCK, inp.num_active[i_env])):
+            i_p = self.sorted_index[i_env, i_s]
+            xi = self.sorted_pos[i_env, i_s]
+            key0 = self.sorted_key[i_env, i_s]
+            if key0 != cached:
+                num_cand = self._func_gather(i_env, i_b, self.cell[i_env, i_p], key0, mask, r2)
+                cached = key0
+            found = 0
+            if num_cand <= MAX_CANDIDATES:
+                for m in range(num_cand):
+                    j = self.cand_index[i_env, i_b, m]
+                    near = j != i_p and (self.cand_pos[i_env, i_b, m] - xi).norm_sqr() < r2
+                    found = self._func_offer(i_env, i_p, j, near, found)
+            else:  # a crowded cell: each particle scans the 27 cells itself
+                found = self._func_scan(i_env, i_p, xi, mask, r2)
+            self._func_close(i_env, i_p, found)
+
+    @ti.func
+    def _stage_scan_particle(self, i_env, i_p, inp: ti.template()):
+        """The scan, one particle's 27 cells by its own thread (a GPU)."""
+        if i_p < inp.num_active[i_env]:
+            mask = self.table_size - 1
+            r2 = self.cell_size * self.cell_size
+            self._func_close(i_env, i_p, self._func_scan(i_env, i_p, inp.x[i_env, i_p], mask, r2))
 
     @ti.func
     def _func_scan(self, i_env, i_p, xi, mask, r2):

@@ -8,7 +8,10 @@ static shapes, the mug two-way) -> mug pass (impulses on the mug applied, mug vs
 velocities from positions -> XSPH. Collision spheres placed from outside (the robot) come in through
 `dexpour_ti.physics.sphere_contacts.SphereContacts`; the robot's coupler (robot/coupling.py) runs these
 stages with the contacts' and the articulation's between them. All sums that feed back into the state
-run in a fixed order (deterministic on the CPU).
+run in a fixed order (deterministic on the CPU). Each stage is written once, a body per (env, item) that
+a runner of physics/pool.py lays out: on the CPU `step()` is one launch whose crew of workers runs all of
+a control step's stages with a barrier between them; elsewhere (`step_loops`) each stage is a parallel
+loop, a few per launch. The numbers are the same, bitwise.
 """
 
 import math
@@ -130,8 +133,19 @@ class World:
         self.mu_ps_k = cfg.particle_friction if self.fluid_mode else cfg.dynamic_friction
         self.time = 0.0
         self.particle_block = pool.block_dim(self.num_envs * self.capacity)  # CPU hand-outs of a particle loop
-        self.env_serial = pool.serial(self.num_envs)  # a loop over the envs on the launching thread
+        self.has_viscosity = self.fluid_mode and (cfg.fluid.xsph_c > 0 or cfg.fluid.wall_viscosity > 0)
+        self.force_scale = 1.0 / (self.h * self.h * cfg.substeps)  # mean force over a step from summed impulses
+        # the substeps' fractions of the step (a kinematic mug's path) and the iterations' s_corr scales
+        self.alphas_host = [(k + 1) / cfg.substeps for k in range(cfg.substeps)]
+        self.alphas = ti.field(float, shape=cfg.substeps)
+        self.scorr_scales = ti.field(float, shape=self.iterations)
+        # on the CPU a step runs in one launch by a crew of workers (physics/pool.py)
+        on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+        self.crew = pool.Crew(self.stages_per_step()) if on_cpu else None
+        self._crew_checked = False
         self._init_state()
+        self.alphas.from_numpy(np.array(self.alphas_host, np.float32))
+        self.scorr_scales.from_numpy(np.array([self.scorr_scale(i) for i in range(self.iterations)], np.float32))
 
     # ================================================================== helpers (ti.func)
     @ti.func
@@ -206,32 +220,43 @@ class World:
     # ================================================================== kernels
     @ti.kernel
     def _kernel_begin_step(self):
-        ti.loop_config(serialize=self.env_serial)
-        for i_env in range(self.num_envs):
-            self.speed_capped[i_env] = 0
-            self.overflowed[i_env] = 0
-            self.at_room_wall[i_env] = 0
-            if ti.static(self.fluid_mode):
-                self.pbf.capped[i_env] = 0
-            self.mug_static_imp[i_env] = ti.Vector.zero(float, 3)
-            self.kin_com[i_env, 0] = self.mug_com[i_env]
-            self.kin_quat[i_env, 0] = self.mug_quat[i_env]
+        self.func_begin_step(pool.LOOPS, 0)
+
+    @ti.func
+    def func_begin_step(self, run: ti.template(), w):
+        """`begin_step`'s stage, run as a loop (run = pool.LOOPS) or by worker w of the world's crew."""
+        run.func_env_stage(w, self.num_envs, self._stage_begin_env, 0)
+
+    @ti.func
+    def _stage_begin_env(self, i_env, _j, _arg: ti.template()):
+        self.speed_capped[i_env] = 0
+        self.overflowed[i_env] = 0
+        self.at_room_wall[i_env] = 0
+        if ti.static(self.fluid_mode):
+            self.pbf.capped[i_env] = 0
+        self.mug_static_imp[i_env] = ti.Vector.zero(float, 3)
+        self.kin_com[i_env, 0] = self.mug_com[i_env]
+        self.kin_quat[i_env, 0] = self.mug_quat[i_env]
 
     @ti.kernel
     def _kernel_predict(self, alpha: float):
-        self._func_predict(alpha)
+        self.func_predict(pool.LOOPS, 0, alpha)
 
     @ti.func
-    def _func_predict(self, alpha):
+    def func_predict(self, run: ti.template(), w, alpha):
         """The particles first (they read the mug's pose at the start of the substep and nothing the
-        per-env part writes), then per env the start pose kept and the mug predicted: two loops."""
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            self._func_predict_particle(i_env, i_p)
-        ti.loop_config(serialize=self.env_serial)
-        for i_env in range(self.num_envs):
-            self._func_predict_begin(i_env)
-            self._func_predict_mug(i_env, alpha)
+        per-env part writes), then per env the start pose kept and the mug predicted: two stages."""
+        run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_predict_particle, 0)
+        run.func_env_stage(w, self.num_envs, self._stage_predict_env, alpha)
+
+    @ti.func
+    def _stage_predict_particle(self, i_env, i_p, _arg: ti.template()):
+        self._func_predict_particle(i_env, i_p)
+
+    @ti.func
+    def _stage_predict_env(self, i_env, _j, alpha: ti.template()):
+        self._func_predict_begin(i_env)
+        self._func_predict_mug(i_env, alpha)
 
     @ti.func
     def func_predict_env(self, i_env, alpha):
@@ -381,15 +406,13 @@ class World:
         self.p_imp_ang[i_env, i_p] = ang
 
     @ti.func
-    def _func_mug_pass(self):
+    def _stage_mug_pass(self, i_env, _j, _arg: ti.template()):
         """Serial per env, in a fixed order: the particles' impulses on the mug summed and applied, then
         the mug vs the static shapes."""
-        ti.loop_config(serialize=self.env_serial)
-        for i_env in range(self.num_envs):
-            if self.mug_kinematic[i_env] == 0:
-                lin, ang = self.func_particle_impulses_on_mug(i_env)
-                self.func_apply_mug_impulse(i_env, lin, ang)
-            self.func_mug_statics(i_env)
+        if self.mug_kinematic[i_env] == 0:
+            lin, ang = self.func_particle_impulses_on_mug(i_env)
+            self.func_apply_mug_impulse(i_env, lin, ang)
+        self.func_mug_statics(i_env)
 
     @ti.func
     def func_particle_impulses_on_mug(self, i_env):
@@ -472,54 +495,81 @@ class World:
             self.mug_support[i_env] = acc.normalized()
 
     @ti.func
-    def _func_particle_pass(self, dx: ti.template()):
-        """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction dx, the static shapes,
-        the mug (two-way). Each stage reads only this particle and bodies that none of them moves, so
-        one loop does what three did."""
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < self.num_active[i_env]:
-                self.x[i_env, i_p] += dx[i_env, i_p]
-                self.func_particle_statics(i_env, i_p)
-                if ti.static(self.has_mug):
-                    self.func_particle_mug(i_env, i_p)
-            elif ti.static(self.has_mug):
-                self.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
-                self.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
+    def _stage_particle_pass(self, i_env, i_p, _arg: ti.template()):
+        """Per particle, Gauss-Seidel in this order: the liquid's Jacobi correction, the static shapes,
+        the mug (two-way). Each reads only this particle and bodies that none of them moves, so one
+        stage does what three did."""
+        dx = ti.static(self.liquid_dx())
+        if i_p < self.num_active[i_env]:
+            self.x[i_env, i_p] += dx[i_env, i_p]
+            self.func_particle_statics(i_env, i_p)
+            if ti.static(self.has_mug):
+                self.func_particle_mug(i_env, i_p)
+        elif ti.static(self.has_mug):
+            self.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
+            self.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
+
+    @ti.func
+    def func_substep_begin(self, run: ti.template(), w, alpha):
+        """`step`'s stages before the iterations: prediction, neighbour lists."""
+        self.func_predict(run, w, alpha)
+        self.grid.func_build(run, w, self.x, self.num_active)
+
+    @ti.func
+    def func_iteration(self, run: ti.template(), w, scorr_scale):
+        """`step`'s iteration: the liquid's own constraint, the particle pass, the mug's pass."""
+        self.func_solve_liquid(run, w, scorr_scale)
+        run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_particle_pass, 0)
+        if ti.static(self.has_mug):
+            run.func_env_stage(w, self.num_envs, self._stage_mug_pass, 0)
+
+    @ti.func
+    def func_substep_end(self, run: ti.template(), w):
+        """`step`'s velocities and viscosity."""
+        self.func_velocities(run, w)
+        self.func_viscosity(run, w)
 
     @ti.kernel
     def _kernel_substep_begin(self, alpha: float):
-        """`step`'s stages before the iterations in one launch: prediction, neighbour lists."""
-        self._func_predict(alpha)
-        self.grid.func_build(self.x, self.num_active)
+        self.func_substep_begin(pool.LOOPS, 0, alpha)
 
     @ti.kernel
     def _kernel_iteration(self, scorr_scale: float):
-        """`step`'s iteration in one launch: the liquid's own constraint, the particle pass, the mug's
-        pass."""
-        self.func_solve_liquid(scorr_scale)
-        self._func_particle_pass(ti.static(self.liquid_dx()))
-        if ti.static(self.has_mug):
-            self._func_mug_pass()
+        self.func_iteration(pool.LOOPS, 0, scorr_scale)
 
     @ti.kernel
     def _kernel_substep_end(self):
-        """`step`'s velocities and viscosity in one launch."""
-        self._func_velocities()
-        self.func_viscosity()
+        self.func_substep_end(pool.LOOPS, 0)
+
+    @ti.kernel
+    def _kernel_step_crew(self, inv_force_scale: float):
+        """A whole control step in one launch, by the world's crew (the CPU): `step`'s stages in the same
+        order, with a barrier after each instead of a round trip through the thread pool."""
+        self.crew.func_begin()
+        ti.loop_config(block_dim=1)
+        for w in range(self.crew.workers):
+            self.func_begin_step(self.crew, w)
+            for k in range(self.cfg.substeps):
+                self.func_substep_begin(self.crew, w, self.alphas[k])
+                for i in range(self.iterations):
+                    self.func_iteration(self.crew, w, self.scorr_scales[i])
+                self.func_substep_end(self.crew, w)
+            self.func_end_step(self.crew, w, inv_force_scale)
 
     @ti.kernel
     def _kernel_velocities(self):
-        self._func_velocities()
+        self.func_velocities(pool.LOOPS, 0)
 
     @ti.func
-    def _func_velocities(self):
-        """The particles' and the mug's (independent: one loop)."""
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            self._func_velocity_particle(i_env, i_p)
-            if i_p == 0:
-                self._func_velocities_mug(i_env)
+    def func_velocities(self, run: ti.template(), w):
+        """The particles' and the mug's (independent: one stage)."""
+        run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_velocities, 0)
+
+    @ti.func
+    def _stage_velocities(self, i_env, i_p, _arg: ti.template()):
+        self._func_velocity_particle(i_env, i_p)
+        if i_p == 0:
+            self._func_velocities_mug(i_env)
 
     @ti.func
     def func_velocities_env(self, i_env):
@@ -551,30 +601,40 @@ class World:
 
     @ti.kernel
     def _kernel_end_step(self, inv_force_scale: float):
-        """Mean static force on the mug and the per-env health check."""
+        self.func_end_step(pool.LOOPS, 0, inv_force_scale)
+
+    @ti.func
+    def func_end_step(self, run: ti.template(), w, inv_force_scale):
+        """Mean static force on the mug and the per-env health check, then the particles'."""
+        run.func_env_stage(w, self.num_envs, self._stage_end_env, inv_force_scale)
+        run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_end_particle, 0)
+
+    @ti.func
+    def _stage_end_env(self, i_env, _j, inv_force_scale: ti.template()):
         lim = self.cfg.world_half_extent
         vmax = self.cfg.max_speed
-        ti.loop_config(serialize=self.env_serial)
-        for i_env in range(self.num_envs):
-            self.mug_static_force[i_env] = self.mug_static_imp[i_env] * inv_force_scale
-            c = self.mug_com[i_env]
-            ok = True
-            if ti.static(self.has_mug):
-                ok = ti.abs(c[0]) < lim and ti.abs(c[1]) < lim and -0.5 < c[2] < lim
-                ok = ok and self.mug_vel[i_env].norm() < vmax and self.mug_omega[i_env].norm() < 100.0 * vmax
+        self.mug_static_force[i_env] = self.mug_static_imp[i_env] * inv_force_scale
+        c = self.mug_com[i_env]
+        ok = True
+        if ti.static(self.has_mug):
+            ok = ti.abs(c[0]) < lim and ti.abs(c[1]) < lim and -0.5 < c[2] < lim
+            ok = ok and self.mug_vel[i_env].norm() < vmax and self.mug_omega[i_env].norm() < 100.0 * vmax
+        if not ok:
+            self.blown_up[i_env] = 1
+
+    @ti.func
+    def _stage_end_particle(self, i_env, i_p, _arg: ti.template()):
+        lim = self.cfg.world_half_extent
+        vmax = self.cfg.max_speed
+        at_wall = lim - self.radius - 1e-4
+        if i_p < self.num_active[i_env]:
+            xi = self.x[i_env, i_p]
+            ok = ti.abs(xi[0]) < lim and ti.abs(xi[1]) < lim and -0.5 < xi[2] < lim
+            ok = ok and self.v[i_env, i_p].norm() < vmax  # false for NaN too
             if not ok:
                 self.blown_up[i_env] = 1
-        at_wall = lim - self.radius - 1e-4
-        ti.loop_config(block_dim=self.particle_block)
-        for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-            if i_p < self.num_active[i_env]:
-                xi = self.x[i_env, i_p]
-                ok = ti.abs(xi[0]) < lim and ti.abs(xi[1]) < lim and -0.5 < xi[2] < lim
-                ok = ok and self.v[i_env, i_p].norm() < vmax  # false for NaN too
-                if not ok:
-                    self.blown_up[i_env] = 1
-                elif ti.max(ti.abs(xi[0]), ti.abs(xi[1])) > at_wall:
-                    self.at_room_wall[i_env] += 1
+            elif ti.max(ti.abs(xi[0]), ti.abs(xi[1])) > at_wall:
+                self.at_room_wall[i_env] += 1
 
     # ================================================================== stepping
     def begin_step(self) -> None:
@@ -607,19 +667,21 @@ class World:
 
     @ti.kernel
     def _kernel_solve_liquid(self, scorr_scale: float):
-        self.func_solve_liquid(scorr_scale)
+        self.func_solve_liquid(pool.LOOPS, 0, scorr_scale)
 
     @ti.func
-    def func_solve_liquid(self, scorr_scale):
-        """`solve_liquid`'s parallel loops, for a caller's kernel to run among its own: with PBF the walls'
-        share, densities and lambdas, then the correction; with proxies their contacts."""
+    def func_solve_liquid(self, run: ti.template(), w, scorr_scale):
+        """`solve_liquid`'s stages, for a caller's kernel to run among its own: with PBF the walls' share,
+        densities and lambdas, then the correction; with proxies their contacts."""
         if ti.static(self.fluid_mode):
-            self.pbf.func_density(self)
-            self.pbf.func_delta(self.x, self.num_active, self.grid, scorr_scale)
+            self.pbf.func_density(run, w, self)
+            self.pbf.func_delta(run, w, self, scorr_scale)
         else:
-            ti.loop_config(block_dim=self.particle_block)
-            for i_env, i_p in ti.ndrange(self.num_envs, self.capacity):
-                self.proxy.func_contacts_particle(self.x, self.x_prev, self.num_active, self.grid, i_env, i_p)
+            run.func_stage(w, self.num_envs, self.capacity, self.particle_block, self._stage_proxy_contacts, 0)
+
+    @ti.func
+    def _stage_proxy_contacts(self, i_env, i_p, _arg: ti.template()):
+        self.proxy.func_contacts_particle(self.x, self.x_prev, self.num_active, self.grid, i_env, i_p)
 
     @ti.func
     def func_neighbours_env(self, i_env):
@@ -642,29 +704,54 @@ class World:
 
     def viscosity(self) -> None:
         """Stage: XSPH viscosity on the substep's velocities (fluid; `velocities` includes it)."""
-        if self.fluid_mode and (self.cfg.fluid.xsph_c > 0 or self.cfg.fluid.wall_viscosity > 0):
-            self.pbf.xsph(self.x, self.v, self.num_active, self.grid)
+        if self.has_viscosity:
+            self._kernel_viscosity()
+
+    @ti.kernel
+    def _kernel_viscosity(self):
+        self.func_viscosity(pool.LOOPS, 0)
 
     @ti.func
-    def func_viscosity(self):
-        """`viscosity`'s loops, for a caller's kernel to run among its own."""
-        if ti.static(self.fluid_mode and (self.cfg.fluid.xsph_c > 0 or self.cfg.fluid.wall_viscosity > 0)):
-            self.pbf.func_xsph(self.x, self.v, self.num_active, self.grid)
+    def func_viscosity(self, run: ti.template(), w):
+        """`viscosity`'s stages, for a caller's kernel to run among its own."""
+        if ti.static(self.has_viscosity):
+            self.pbf.func_xsph(run, w, self)
 
     def end_step(self) -> None:
         """Stage: mean static force on the mug, health check; the clock."""
-        self._kernel_end_step(1.0 / (self.h * self.h * self.cfg.substeps))
+        self._kernel_end_step(self.force_scale)
         self.time += self.cfg.ctrl_dt
 
     def step(self) -> None:
-        """Advance every env by ctrl_dt: the world alone (with the robot: RobotInWorld.step)."""
+        """Advance every env by ctrl_dt: the world alone (with the robot: RobotInWorld.step). On the CPU
+        in one launch by the world's crew (`_kernel_step_crew`); elsewhere `step_loops`."""
+        if self.crew is not None:
+            self._kernel_step_crew(self.force_scale)
+            if not self._crew_checked:  # the sequence is the same in every step: checked once
+                self._crew_checked = True
+                if self.crew.stages_run() > self.crew.max_stages:
+                    raise RuntimeError(f"a step ran {self.crew.stages_run()} stages, more than the crew's "
+                                       f"{self.crew.max_stages} (World.stages_per_step undercounts)")
+            self.time += self.cfg.ctrl_dt
+        else:
+            self.step_loops()
+
+    def step_loops(self) -> None:
+        """`step` as a launch per group of stages, each stage a parallel loop: the layout off the CPU. The
+        same numbers as the crew's, bitwise."""
         self.begin_step()
         for k in range(self.cfg.substeps):
-            self._kernel_substep_begin((k + 1) / self.cfg.substeps)
+            self._kernel_substep_begin(self.alphas_host[k])
             for i in range(self.iterations):
                 self._kernel_iteration(self.scorr_scale(i))
             self._kernel_substep_end()
         self.end_step()
+
+    def stages_per_step(self) -> int:
+        """An upper bound on the stages of one step: begin, per substep prediction (2), neighbour lists
+        (at most 6), per iteration the liquid (at most 2), particle and mug pass, velocities and viscosity
+        (2), end (2)."""
+        return 1 + self.cfg.substeps * (2 + 6 + self.iterations * 4 + 3) + 2
 
     # ================================================================== state in / out
     def snapshot(self) -> dict:

@@ -27,7 +27,7 @@ back on the fingers and the arm; nothing attaches the mug to the hand.
 import numpy as np
 import taichi as ti
 
-from dexpour_ti.physics import state
+from dexpour_ti.physics import pool, state
 from dexpour_ti.physics.config import CouplerConfig
 from dexpour_ti.physics.sphere_contacts import SphereContacts
 from dexpour_ti.physics.world import World
@@ -181,7 +181,7 @@ class RobotInWorld:
         then, unless `last`, one iteration of the contacts after the liquid's correction dx and where
         its impulses move the spheres."""
         if ti.static(not last):
-            self.world.func_solve_liquid(scorr_scale)
+            self.world.func_solve_liquid(pool.LOOPS, 0, scorr_scale)
         if ti.static(self.contacts.per_env):
             for i_env in range(self.num_envs):
                 self._func_system_env(i_env, h, reuse)
@@ -540,7 +540,7 @@ class RobotInWorld:
         neighbour lists."""
         for i_env in range(self.num_envs):
             self._func_substep_begin_env(i_env, alpha, h, reuse)
-        self.world.grid.func_build(self.world.x, self.world.num_active)
+        self.world.grid.func_build(pool.LOOPS, 0, self.world.x, self.world.num_active)
 
     @ti.kernel
     def _kernel_substep_end(self, h: ti.f64, inv_h2: ti.f64):
@@ -548,7 +548,7 @@ class RobotInWorld:
         viscosity."""
         for i_env in range(self.num_envs):
             self._func_substep_end_env(i_env, h, inv_h2)
-        self.world.func_viscosity()
+        self.world.func_viscosity(pool.LOOPS, 0)
 
     def _begin_step(self) -> None:
         """The step's records cleared; the drives' gravity feed-forward at the current pose (on the
