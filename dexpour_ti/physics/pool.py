@@ -72,12 +72,12 @@ class Loops:
             body(i, 0, arg)
 
 
-SPIN_BUDGET = 1 << 18
-"""Polls (atomic reads, a few nanoseconds each) a crew's worker may spend at barriers within one launch
-before it leaves the crew for the rest of it: about five times what one control step of an 8000-particle
-world spends on two cores to itself (where a barrier waits out only the last block of a stage), a few
-milliseconds, when other threads take the cores and a worker spins away the time slice that the one it
-waits for needs."""
+SPIN_BUDGET = 1 << 20
+"""Polls (atomic reads, 30-50 ns each on the reference machine) a crew's worker may spend at barriers
+within one launch before it leaves the crew for the rest of it: 30-50 ms, about twice the most that a
+control step of the pour spent on two cores to itself (8 x 1500 particles: 0.9-5e5 polls per step of
+110-270 ms, the barriers waiting out each stage's last block), while a step with other threads on the
+cores spins millions away."""
 
 
 @ti.data_oriented

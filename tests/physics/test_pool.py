@@ -28,6 +28,7 @@ def test_only_a_single_env_loop_is_serial():
 
 
 N_CHAIN, N_ENVS, CHAIN_STAGES = 20000, 3, 24
+SLOW_ITEM_STEPS = 200_000_000
 
 
 @ti.data_oriented
@@ -58,6 +59,15 @@ class _Chain:
         self.env_sum[i] = acc / N_CHAIN
 
     @ti.func
+    def _slow(self, i, j, s):
+        """Env 0's item runs far longer (0.3-1 s) than a crew's spin budget lasts."""
+        if i == 0:
+            dummy = 0.0
+            for k in range(SLOW_ITEM_STEPS):
+                dummy = dummy * 0.999999 + 1.0
+            self.a[i, 0] += dummy * 0.0  # (kept: x * 0 is not folded without fast math)
+
+    @ti.func
     def _sequence(self, run: ti.template(), w, s):
         run.func_stage(w, N_ENVS, N_CHAIN, 64, self._a_to_b, s)
         run.func_stage(w, N_ENVS, N_CHAIN, None, self._b_to_a, s)
@@ -68,29 +78,50 @@ class _Chain:
         self._sequence(pool.LOOPS, 0, s)
 
     @ti.kernel
-    def crewed(self):
+    def crewed(self, slow_first: ti.template()):
         self.crew.func_begin()
         ti.loop_config(block_dim=1)
         for w in range(self.crew.workers):
+            if ti.static(slow_first):
+                self.crew.func_env_stage(w, N_ENVS, self._slow, 0)
             for s in range(CHAIN_STAGES):
                 self._sequence(self.crew, w, s)
 
 
-def test_a_crew_runs_stages_as_the_loops_do_bitwise():
-    start = np.random.default_rng(0).standard_normal((N_ENVS, N_CHAIN)).astype(np.float32)
+def _chain_by_loops(start: np.ndarray) -> "_Chain":
     by_loops = _Chain(None)
     by_loops.a.from_numpy(start)
     for s in range(CHAIN_STAGES):
         by_loops.loops(s)
+    return by_loops
+
+
+def test_a_crew_runs_stages_as_the_loops_do_bitwise():
+    start = np.random.default_rng(0).standard_normal((N_ENVS, N_CHAIN)).astype(np.float32)
+    by_loops = _chain_by_loops(start)
     crew = pool.Crew(max_stages=3 * CHAIN_STAGES)
     by_crew = _Chain(crew)
     for _ in range(2):  # a second launch starts from cleared counters
         by_crew.a.from_numpy(start)
         by_crew.env_sum.fill(0)
-        by_crew.crewed()
+        by_crew.crewed(False)
         assert crew.stages_run() == 3 * CHAIN_STAGES
         np.testing.assert_array_equal(by_crew.a.to_numpy(), by_loops.a.to_numpy())
         np.testing.assert_array_equal(by_crew.env_sum.to_numpy(), by_loops.env_sum.to_numpy())
+
+
+def test_a_worker_that_spun_its_budget_leaves_and_the_rest_finish_the_stages():
+    start = np.random.default_rng(1).standard_normal((N_ENVS, N_CHAIN)).astype(np.float32)
+    by_loops = _chain_by_loops(start)
+    crew = pool.Crew(max_stages=1 + 3 * CHAIN_STAGES)
+    by_crew = _Chain(crew)
+    by_crew.a.from_numpy(start)
+    by_crew.crewed(True)  # the others wait out env 0's slow item at the first barrier
+    assert crew.retired() == crew.workers - 1  # all but the last leave
+    if crew.workers > 1:
+        assert crew.spins.to_numpy().max() >= pool.SPIN_BUDGET
+    np.testing.assert_array_equal(by_crew.a.to_numpy(), by_loops.a.to_numpy())
+    np.testing.assert_array_equal(by_crew.env_sum.to_numpy(), by_loops.env_sum.to_numpy())
 
 
 def _falling_mug(liquid: str):
