@@ -73,8 +73,8 @@ class Loops:
 
 
 SPIN_BUDGET = 1 << 20
-"""Polls (atomic reads, 30-50 ns each on the reference machine) a crew's worker may spend at barriers
-within one launch before it leaves the crew for the rest of it: 30-50 ms, about twice the most that a
+"""Polls (atomic reads, 23-35 ns each on the reference machine: `bench/thread_pool.py`) a crew's worker may
+spend at barriers within one launch before it leaves the crew for the rest of it: 24-37 ms, twice the most that a
 control step of the pour spent on two cores to itself (8 x 1500 particles: 0.9-5e5 polls per step of
 110-270 ms, the barriers waiting out each stage's last block), while a step with other threads on the
 cores spins millions away."""
