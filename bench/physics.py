@@ -21,7 +21,8 @@ also crew_workers, crew_spins_per_step (the workers' polls at the stages' barrie
 step: busy time that does no work) and crew_workers_left_sampled (workers that left their step's crew,
 summed over those steps: more threads wanted the cores than there were).
 --profile prints Taichi's kernel profile to stderr and adds the ten costliest kernels to the JSON (each
-kernel's offloaded tasks summed).
+kernel's offloaded tasks summed); the pour then runs its stages as loops (`World.step_loops`: a launch
+per group of stages, the same numbers), since the crew's step is one kernel.
 In fluid mode K sets the particle spacing so that a 70 % fill holds >= K particles; in proxy mode
 K is the number of proxy spheres (1-32) of the paper's APA, with the liquid's mass.
 """
@@ -115,9 +116,13 @@ def main(argv: list[str] | None = None) -> None:
     else:
         world, n = build(args.liquid, args.num_envs, args.particles)
 
+        # profiled, the stages run as loops (World.step_loops, the same numbers), so that each is a kernel of
+        # its own in the profile; the crew's one launch per step would show as one
+        step = world.step_loops if args.profile else world.step
+
         def advance(k: int) -> None:
             world.set_mug_target(None, POUR_ORIGIN, tilt_quat((k + 1) * world.cfg.ctrl_dt))
-            world.step()
+            step()
 
     cfg = world.cfg
     steps = max(2, round(args.seconds / cfg.ctrl_dt))
