@@ -91,7 +91,9 @@ class Crew:
     atomic counter, so a worker that is late to wake finds the work done and nothing waits for it; a
     worker that runs out of blocks spins until the stage's last block is finished. Results do not depend
     on which worker runs a block: each item writes only its own numbers (or integer counts), as in the
-    loops of `Loops`. CPU only: a GPU's blocks are not all resident, and a spin there can hang.
+    loops of `Loops`. CPU only: a GPU's blocks are not all resident, and a spin there can hang. Taichi's
+    control-flow-graph optimisation must be off (as `dexpour_ti.backend` starts it): it takes a parallel
+    loop's iterations, here the workers, to share no data.
 
     A spin cannot sleep, so when the cores are oversubscribed (other processes, more threads than cores)
     a worker may spin away the time slice that the worker it waits for needs. After SPIN_BUDGET polls in

@@ -139,9 +139,13 @@ class World:
         self.alphas_host = [(k + 1) / cfg.substeps for k in range(cfg.substeps)]
         self.alphas = ti.field(float, shape=cfg.substeps)
         self.scorr_scales = ti.field(float, shape=self.iterations)
-        # on the CPU a step runs in one launch by a crew of workers (physics/pool.py)
-        on_cpu = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
-        self.crew = pool.Crew(self.stages_per_step()) if on_cpu else None
+        # on the CPU a step runs in one launch by a crew of workers (physics/pool.py), unless Taichi was
+        # started with its control-flow-graph optimisation (not by dexpour_ti.backend), which takes a
+        # parallel loop's iterations to share no data and so may forward a worker's own stores to its
+        # later loads across the barriers, where another worker may have written since
+        ti_cfg = ti.lang.impl.current_cfg()
+        crewed = ti_cfg.arch in (ti.x64, ti.arm64) and not ti_cfg.cfg_optimization
+        self.crew = pool.Crew(self.stages_per_step()) if crewed else None
         self._crew_checked = False
         self._init_state()
         self.alphas.from_numpy(np.array(self.alphas_host, np.float32))
