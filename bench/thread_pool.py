@@ -52,6 +52,8 @@ def main(argv: list[str] | None = None) -> None:
 
     from taichi.lang import impl
 
+    from dexpour_ti.physics import pool
+
     if args.taichi_default_loops:  # the project's init turned the pass off; compile these kernels with it
         impl.current_cfg().make_cpu_multithreading_loop = True
         impl.current_cfg().offline_cache = False  # the cache key does not tell the two builds apart
@@ -105,7 +107,7 @@ def main(argv: list[str] | None = None) -> None:
         ti.sync()
         wall = time.perf_counter() - t0
         round_trip.append({"items": n, "us_per_loop": round(1e6 * wall / (10 * args.launches * ROUND_TRIP_LOOPS), 1)})
-    crew = crew_rows(args.launches) if impl.current_cfg().arch in (ti.x64, ti.arm64) else None
+    crew = crew_rows(args.launches) if pool.on_cpu() else None
     emit({"round_trip": round_trip, "crew": crew, "backend": args.backend, "threads": os.cpu_count(),
           "launches": args.launches,
           "taichi_default_loops": args.taichi_default_loops,

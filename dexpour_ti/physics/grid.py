@@ -89,7 +89,7 @@ class NeighbourGrid:
     def __init__(self, num_envs: int, capacity: int, cell_size: float, max_neighbours: int,
                  shared_scan: bool | None = None) -> None:
         if shared_scan is None:
-            shared_scan = ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+            shared_scan = pool.on_cpu()
         self.shared_scan = shared_scan
         self.num_envs = num_envs
         self.capacity = max(capacity, 1)

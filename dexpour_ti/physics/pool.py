@@ -14,6 +14,7 @@ loop (the GPU, the robot's coupler), `Crew` a stage of the persistent workers of
 the CPU replaces the round trip through the pool (the pool's workers sleep between loops) by a spin at
 a barrier.
 """
+
 import math
 
 import taichi as ti
@@ -26,14 +27,22 @@ MIN_BLOCK, MAX_BLOCK = 32, 512
 A block is a power of two (as Taichi requires)."""
 
 
+def on_cpu() -> bool:
+    """Whether Taichi runs on the CPU (its thread pool), not on a GPU."""
+    return ti.lang.impl.current_cfg().arch in (ti.x64, ti.arm64)
+
+
+def cpu_threads() -> int:
+    """The threads of Taichi's CPU pool (`cpu_max_num_threads`)."""
+    return max(int(ti.lang.impl.current_cfg().cpu_max_num_threads), 1)
+
+
 def block_dim(items: int) -> int | None:
     """Iterations per hand-out for a CPU loop over `items` particles: the power of two nearest to an even
     cut into TASKS_PER_THREAD hand-outs per thread, within the bounds (None on a GPU: the backend's)."""
-    cfg = ti.lang.impl.current_cfg()
-    if cfg.arch not in (ti.x64, ti.arm64):
+    if not on_cpu():
         return None
-    threads = max(int(cfg.cpu_max_num_threads), 1)
-    even = max(items / (threads * TASKS_PER_THREAD), 1.0)
+    even = max(items / (cpu_threads() * TASKS_PER_THREAD), 1.0)
     return int(min(MAX_BLOCK, max(MIN_BLOCK, 2 ** round(math.log2(even)))))
 
 
@@ -54,8 +63,6 @@ class Loops:
     trip through the CPU pool, or one GPU launch). The layout of the GPU and of the robot's coupler; the
     worker index `w` is unused."""
 
-    workers = 1
-
     @ti.func
     def func_stage(self, w, outer: ti.template(), inner: ti.template(), block: ti.template(), body: ti.template(),
                    arg: ti.template()):
@@ -74,17 +81,17 @@ class Loops:
 
 SPIN_BUDGET = 1 << 20
 """Polls (atomic reads, 23-35 ns each on the reference machine: `bench/thread_pool.py`) a crew's worker may
-spend at barriers within one launch before it leaves the crew for the rest of it: 24-37 ms, twice the most that a
-control step of the pour spent on two cores to itself (8 x 1500 particles: 0.9-5e5 polls per step of
-110-270 ms, the barriers waiting out each stage's last block), while a step with other threads on the
-cores spins millions away."""
+spend at barriers within one launch before it leaves the crew for the rest of it: 24-37 ms, 4.5 times the
+most that a control step of the pour spends on two cores to itself (0.8-2.3e5 polls per step, the
+barriers waiting out each stage's last block: `crew_spins_per_step`, docs/measured/bench_pour*_ad4eec4_*),
+while a step with other threads on the cores spins millions away."""
 
 
 @ti.data_oriented
 class Crew:
     """Stages run inside one parallel loop by a crew of persistent workers, one per CPU thread, with a
     barrier between stages instead of a round trip through Taichi's pool (whose workers sleep on a
-    condition variable between loops: 50-100 us per loop, `bench/thread_pool.py`).
+    condition variable between loops: 48-94 us per loop on the reference machine, `bench/thread_pool.py`).
 
     A kernel opens with `func_begin` (serial), then runs `for w in range(crew.workers)` with block_dim 1
     and inside it the same sequence of stages in every worker. A stage's blocks are claimed with an
@@ -104,10 +111,9 @@ class Crew:
     """
 
     def __init__(self, max_stages: int) -> None:
-        cfg = ti.lang.impl.current_cfg()
-        if cfg.arch not in (ti.x64, ti.arm64):
-            raise ValueError(f"a Crew runs on the CPU only (arch {cfg.arch})")
-        self.workers = max(int(cfg.cpu_max_num_threads), 1)
+        if not on_cpu():
+            raise ValueError(f"a Crew runs on the CPU only (arch {ti.lang.impl.current_cfg().arch})")
+        self.workers = cpu_threads()
         self.max_stages = max_stages
         self.claimed = ti.field(ti.i32, shape=max_stages)  # blocks handed out, per stage
         self.finished = ti.field(ti.i32, shape=max_stages)  # blocks done, per stage

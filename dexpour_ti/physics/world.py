@@ -136,19 +136,17 @@ class World:
         self.has_viscosity = self.fluid_mode and (cfg.fluid.xsph_c > 0 or cfg.fluid.wall_viscosity > 0)
         self.force_scale = 1.0 / (self.h * self.h * cfg.substeps)  # mean force over a step from summed impulses
         # the substeps' fractions of the step (a kinematic mug's path) and the iterations' s_corr scales
-        self.alphas_host = [(k + 1) / cfg.substeps for k in range(cfg.substeps)]
         self.alphas = ti.field(float, shape=cfg.substeps)
         self.scorr_scales = ti.field(float, shape=self.iterations)
         # on the CPU a step runs in one launch by a crew of workers (physics/pool.py), unless Taichi was
         # started with its control-flow-graph optimisation (not by dexpour_ti.backend), which takes a
         # parallel loop's iterations to share no data and so may forward a worker's own stores to its
         # later loads across the barriers, where another worker may have written since
-        ti_cfg = ti.lang.impl.current_cfg()
-        crewed = ti_cfg.arch in (ti.x64, ti.arm64) and not ti_cfg.cfg_optimization
+        crewed = pool.on_cpu() and not ti.lang.impl.current_cfg().cfg_optimization
         self.crew = pool.Crew(self.stages_per_step()) if crewed else None
         self._crew_checked = False
         self._init_state()
-        self.alphas.from_numpy(np.array(self.alphas_host, np.float32))
+        self.alphas.from_numpy((np.arange(1, cfg.substeps + 1) / cfg.substeps).astype(np.float32))
         self.scorr_scales.from_numpy(np.array([self.scorr_scale(i) for i in range(self.iterations)], np.float32))
 
     # ================================================================== helpers (ti.func)
@@ -745,7 +743,7 @@ class World:
         same numbers as the crew's, bitwise."""
         self.begin_step()
         for k in range(self.cfg.substeps):
-            self._kernel_substep_begin(self.alphas_host[k])
+            self._kernel_substep_begin((k + 1) / self.cfg.substeps)
             for i in range(self.iterations):
                 self._kernel_iteration(self.scorr_scale(i))
             self._kernel_substep_end()
@@ -753,8 +751,8 @@ class World:
 
     def stages_per_step(self) -> int:
         """An upper bound on the stages of one step: begin, per substep prediction (2), neighbour lists
-        (at most 6), per iteration the liquid (at most 2), particle and mug pass, velocities and viscosity
-        (2), end (2)."""
+        (at most 6), per iteration the liquid (at most 2), particle and mug pass, velocities (1) and
+        viscosity (2), end (2)."""
         return 1 + self.cfg.substeps * (2 + 6 + self.iterations * 4 + 3) + 2
 
     # ================================================================== state in / out

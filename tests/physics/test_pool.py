@@ -8,12 +8,13 @@ import taichi as ti
 
 from dexpour_ti.physics import pool
 
-pytestmark = pytest.mark.skipif(ti.lang.impl.current_cfg().arch not in (ti.x64, ti.arm64),
-                                reason="the CPU's thread pool and crew (a GPU runs the stages as loops)")
+needs_cpu = pytest.mark.skipif(not pool.on_cpu(), reason="a crew's workers are CPU threads; on a GPU a world "
+                               "steps as loops (World.step_loops), which every other world test runs there")
 
 
-def test_particle_loops_get_power_of_two_blocks_of_about_the_wanted_hand_outs():
-    threads = max(int(ti.lang.impl.current_cfg().cpu_max_num_threads), 1)
+def test_particle_loops_get_power_of_two_blocks_of_about_the_wanted_hand_outs(monkeypatch):
+    monkeypatch.setattr(pool, "on_cpu", lambda: True)  # (the CPU's blocks on any backend)
+    threads = pool.cpu_threads()
     for items in (1, 64, 1170, 2048, 8000, 12000, 16384, 10**6):
         b = pool.block_dim(items)
         assert b & (b - 1) == 0 and pool.MIN_BLOCK <= b <= pool.MAX_BLOCK, (items, b)
@@ -25,6 +26,13 @@ def test_particle_loops_get_power_of_two_blocks_of_about_the_wanted_hand_outs():
 
 def test_only_a_single_env_loop_is_serial():
     assert pool.serial(1) and not pool.serial(2) and not pool.serial(64)
+
+
+def test_off_the_cpu_loops_keep_the_backends_blocks_and_no_crew_is_built(monkeypatch):
+    monkeypatch.setattr(pool, "on_cpu", lambda: False)
+    assert pool.block_dim(8000) is None
+    with pytest.raises(ValueError, match="CPU only"):
+        pool.Crew(max_stages=4)
 
 
 N_CHAIN, N_ENVS, CHAIN_STAGES = 20000, 3, 24
@@ -96,6 +104,7 @@ def _chain_by_loops(start: np.ndarray) -> "_Chain":
     return by_loops
 
 
+@needs_cpu
 def test_a_crew_runs_stages_as_the_loops_do_bitwise():
     start = np.random.default_rng(0).standard_normal((N_ENVS, N_CHAIN)).astype(np.float32)
     by_loops = _chain_by_loops(start)
@@ -110,6 +119,7 @@ def test_a_crew_runs_stages_as_the_loops_do_bitwise():
         np.testing.assert_array_equal(by_crew.env_sum.to_numpy(), by_loops.env_sum.to_numpy())
 
 
+@needs_cpu
 def test_a_worker_that_spun_its_budget_leaves_and_the_rest_finish_the_stages():
     start = np.random.default_rng(1).standard_normal((N_ENVS, N_CHAIN)).astype(np.float32)
     by_loops = _chain_by_loops(start)
@@ -117,9 +127,9 @@ def test_a_worker_that_spun_its_budget_leaves_and_the_rest_finish_the_stages():
     by_crew = _Chain(crew)
     by_crew.a.from_numpy(start)
     by_crew.crewed(True)  # the others wait out env 0's slow item at the first barrier
-    assert crew.retired() == crew.workers - 1  # all but the last leave
-    if crew.workers > 1:
-        assert crew.spins.to_numpy().max() >= pool.SPIN_BUDGET
+    left = crew.left.to_numpy()
+    assert crew.retired() == left.sum() == crew.workers - 1  # all but the last leave ...
+    assert (crew.spins.to_numpy()[left == 1] >= pool.SPIN_BUDGET).all()  # ... once they spun the budget
     np.testing.assert_array_equal(by_crew.a.to_numpy(), by_loops.a.to_numpy())
     np.testing.assert_array_equal(by_crew.env_sum.to_numpy(), by_loops.env_sum.to_numpy())
 
@@ -143,6 +153,7 @@ def _falling_mug(liquid: str):
     return sc.world
 
 
+@needs_cpu
 @pytest.mark.parametrize("liquid", ["fluid", "proxy"])
 def test_a_world_steps_by_its_crew_as_by_loops_bitwise(liquid):
     by_crew, by_loops = _falling_mug(liquid), _falling_mug(liquid)
