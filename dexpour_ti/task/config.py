@@ -28,7 +28,10 @@ class RewardTerm:
 
 #: Every reward term, in the order they are summed and logged (docs/task.md gives each formula and the
 #: weights' reasoning: r_lift is "a high multiple", penalties small). r_lift is stage 3's but, as in
-#: the paper's reward (Eq. 7: mu x r_lift), gated by mu.
+#: the paper's reward (Eq. 7: mu x r_lift), gated by mu. r_goal, the task completion reward (the liquid
+#: in the bowl, per step), pays 50 for a full transfer, 6 x the capped lift: the scripted pour then
+#: earns more than a mug held still at the pour pose could with every shaping term of stages 3 and 4
+#: at its maximum (tests/task/test_reward_pour.py).
 REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("p_hand_cup_dist", 1, "not_lambda", 1.0),
     RewardTerm("p_height_dist", 1, "not_lambda", 1.0),
@@ -45,7 +48,7 @@ REWARD_TERMS: tuple[RewardTerm, ...] = (
     RewardTerm("p_cup_lin_acc", 0, "always", 0.0),
     RewardTerm("p_cup_lin_vel", 0, "always", 0.0),
     RewardTerm("p_cup_ang_vel", 0, "always", 0.0),
-    RewardTerm("r_goal", 5, "always", 0.0),
+    RewardTerm("r_goal", 5, "always", 50.0),
 )
 #: Derived from REWARD_TERMS: the paper's four stages' terms, the curriculum's motion penalties, the goal
 #: reward, every name in order.
@@ -68,10 +71,12 @@ class Gates:
     d_pour: float = 0.17
     """rho: distance from the mug's opening to the pour target [m]."""
     pour_above_rim: float = 0.18
-    """The pour target lies this far above the bowl's rim centre [m]: where the opening of an upright mug
+    """rho's pour point lies this far above the bowl's rim centre [m]: where the opening of an upright mug
     stands when its bottom is level with the rim (the mug's height), so rho fires as the mug reaches the
     pour pose over the bowl, before it tilts (measured to the rim centre itself, rho fires only with the
-    mug tipped far past the 45 deg where r_tilt peaks, and r_tilt is never earned)."""
+    mug tipped far past the 45 deg where r_tilt peaks, and r_tilt is never earned). r_cup_dist and
+    r_align aim at the container itself, the rim centre (Eq. 1, 2), so they pull the opening on, down
+    into the pour."""
     grasp_shaping: str = "mu"
     """Which gate switches on the grasp's shaping terms (r_finger_cup_dist, r_contact):
     "mu", the paper's Eq. 7 (with r_grasp, once four fingers touch: nothing rewards the fingers'
@@ -94,8 +99,10 @@ class RewardShape:
     """r_finger_cup_dist = exp(-scale * mean fingertip gap to the mug wall) [1/m]."""
     open_hand_distance: float = 0.08
     """p_inter_finger = -max(0, this - mean thumb-to-fingertip distance) [m]: an open hand costs nothing."""
-    lift_cap: float = 0.5
-    """r_lift = min(height, cap) [m]: the paper lifts to at least 0.5 m, then the reward stops growing."""
+    lift_cap: float = 0.40
+    """r_lift = min(lift of the mug's centre, cap) [m], where the lift reward "ceases to accumulate": the
+    lift at which an upright mug's bottom is level with the bowl's rim (0.4 m), the least a pour over
+    the rim needs. Over the bowl at the pour pose the mug is at or above it, however it is tilted."""
     tilt_peak_deg: float = 45.0
     """r_tilt peaks when the rim is this far from horizontal [deg] (the paper: about 45)."""
     tilt_width_deg: float = 20.0
@@ -231,7 +238,9 @@ class TaskConfig:
 
 
 def _only(weights: dict[str, float], stages: tuple[int, ...]) -> dict[str, float]:
-    keep = {t for s in stages for t in STAGE_TERMS[s]} | set(MOTION_TERMS)
+    """`weights` with the terms of the stages not listed zeroed; the motion penalties and the task
+    completion reward, in no stage, stay."""
+    keep = {t for s in stages for t in STAGE_TERMS[s]} | set(MOTION_TERMS) | set(GOAL_TERMS)
     return {k: (v if k in keep else 0.0) for k, v in weights.items()}
 
 

@@ -348,11 +348,11 @@ class DexPourVecEnv(VectorEnv):
         acc = (vel - self.mug_vel_prev) / self.ctrl_dt
         self.mug_vel_prev = vel.astype(np.float64)
         rim = np.concatenate([self.bowl_xy, np.full((self.num_envs, 1), self.bowl.rim_height)], axis=1)
-        target = rim + np.array([0.0, 0.0, self.cfg.gates.pour_above_rim])  # the reward's pour target
+        pour_point = rim + np.array([0.0, 0.0, self.cfg.gates.pour_above_rim])  # where rho looks
         st = rewards.RewardState(
             palm=links[:, self.palm_link].astype(np.float64), tips=links[:, self.tip_links].astype(np.float64),
             mug_pos=pos.astype(np.float64), mug_axis=axis, mug_vel=vel.astype(np.float64),
-            mug_omega=omega.astype(np.float64), mug_acc=acc, target=target,
+            mug_omega=omega.astype(np.float64), mug_acc=acc, pour_point=pour_point, container=rim,
             finger_touch=finger_touch, link_contacts=lc[:, self.finger_of_link >= 0].sum(axis=1),
             in_bowl_fraction=counts["in_bowl"] / np.maximum(self.particle_count, 1), mug_radius=self.mug.outer_radius,
             mug_height=self.mug.height)

@@ -36,6 +36,9 @@ class ExpertParams:
     lip_inset: float = 0.08
     """Horizontal distance of the lip from the bowl's centre, towards the mug [m]; negative: past the
     centre, so that liquid running down the mug's outside still falls into the bowl."""
+    aim_offset_xy: tuple[float, float] = (0.0, 0.0)
+    """Where the pour aims, from the bowl's centre [m]: (0, 0) pours into the bowl; an offset past the
+    bowl's radius pours the same way beside it (the reward's tests)."""
 
 
 class _EnvExpert:
@@ -97,7 +100,8 @@ class ScriptedExpert:
 
     def _plan(self, i: int, mug_pos: np.ndarray) -> _EnvExpert:
         e = self.env
-        return _EnvExpert(mug_pos, e.bowl_xy[i], e.mug.height, e.mug.outer_radius, e.bowl.rim_height, self.params)
+        aim = e.bowl_xy[i] + np.asarray(self.params.aim_offset_xy, float)
+        return _EnvExpert(mug_pos, aim, e.mug.height, e.mug.outer_radius, e.bowl.rim_height, self.params)
 
     def act(self, env=None) -> np.ndarray:
         e = self.env if env is None else env

@@ -4,7 +4,7 @@ Every term is a pure function of a `RewardState` returning one raw value per env
 `TaskConfig.weights` under the same names; a term's contribution is weight x gate x raw:
 
     r_t = (1 - lambda) * p_approaching + mu * r_grasping + mu * r_lift + v * (r_cup_dist + p_tilt)
-          + rho * r_pouring + motion penalties (curriculum) + r_goal
+          + rho * r_pouring + motion penalties (curriculum) + r_goal (the liquid in the bowl)
 
 Rewards are per control step (not scaled by dt).
 """
@@ -29,7 +29,8 @@ class RewardState:
     mug_vel: np.ndarray  # (B, 3)
     mug_omega: np.ndarray  # (B, 3)
     mug_acc: np.ndarray  # (B, 3) finite difference over the control step
-    target: np.ndarray  # (B, 3) the pour target: above the bowl's rim centre by Gates.pour_above_rim
+    pour_point: np.ndarray  # (B, 3) where rho looks: above the bowl's rim centre by Gates.pour_above_rim
+    container: np.ndarray  # (B, 3) the target container: the bowl's rim centre (r_cup_dist, r_align)
     finger_touch: np.ndarray  # (B, 4) bool: some link of finger f touches the mug
     link_contacts: np.ndarray  # (B,) number of finger links touching the mug
     in_bowl_fraction: np.ndarray  # (B,)
@@ -56,7 +57,13 @@ def dist_hand_cup(s: RewardState) -> np.ndarray:
 
 
 def dist_cup_target(s: RewardState) -> np.ndarray:
-    return _norm(s.opening - s.target)
+    """Eq. (1)'s dist_cup_target: the mug's opening to the target container (the bowl's rim centre)."""
+    return _norm(s.opening - s.container)
+
+
+def dist_cup_pour_point(s: RewardState) -> np.ndarray:
+    """The rho gate's distance: the mug's opening to the pour point above the container."""
+    return _norm(s.opening - s.pour_point)
 
 
 LAMBDA_SHAPING_TERMS = ("r_finger_cup_dist", "r_contact")
@@ -78,6 +85,13 @@ def cup_height(s: RewardState) -> np.ndarray:
     """How far the mug has been raised [m]: the height of its lowest point above the floor (the lower of
     its two rims' lowest points), 0 for a mug resting on the floor upright, lying or upside down."""
     return lowest_point_height(s.mug_pos, s.mug_axis, s.mug_radius, s.mug_height)
+
+
+def lift_height(s: RewardState) -> np.ndarray:
+    """How far the mug's centre has been raised above its height standing on the floor [m] (r_lift): a
+    turn of the mug about its centre, the pour's turn in the hand, leaves it unchanged. 0 or less for a
+    mug on the floor, upright, lying or upside down."""
+    return s.grasp_point[:, 2] - 0.5 * s.mug_height
 
 
 def lowest_point_height(mug_pos: np.ndarray, mug_axis: np.ndarray, radius: float, height: float) -> np.ndarray:
@@ -139,7 +153,8 @@ def r_grasp(s: RewardState, c: TaskConfig) -> np.ndarray:
 
 # ---------------------------------------------------------------- stage 3: transporting
 def r_lift(s: RewardState, c: TaskConfig) -> np.ndarray:
-    return np.clip(cup_height(s), 0.0, c.shape.lift_cap)
+    """Linear in the lift of the mug's centre up to RewardShape.lift_cap, where it "ceases to accumulate"."""
+    return np.clip(lift_height(s), 0.0, c.shape.lift_cap)
 
 
 def r_cup_dist(s: RewardState, c: TaskConfig) -> np.ndarray:
@@ -157,8 +172,8 @@ def r_tilt(s: RewardState, c: TaskConfig) -> np.ndarray:
 
 
 def r_align(s: RewardState, c: TaskConfig) -> np.ndarray:
-    """(1 + cos theta) / 2, theta between the mug's axis and the direction mug centre -> target (Eq. 2)."""
-    d = s.target - s.grasp_point
+    """(1 + cos theta) / 2, theta between the mug's axis and the direction mug centre -> container (Eq. 2)."""
+    d = s.container - s.grasp_point
     d = d / np.maximum(_norm(d), 1e-9)[:, None]
     return 0.5 * (1.0 + np.einsum("bk,bk->b", s.mug_axis, d))
 
@@ -177,6 +192,7 @@ def p_cup_ang_vel(s: RewardState, c: TaskConfig) -> np.ndarray:
 
 
 def r_goal(s: RewardState, c: TaskConfig) -> np.ndarray:
+    """The task completion reward: the fraction of the liquid in the bowl, paid every step it is there."""
     return s.in_bowl_fraction.astype(np.float64)
 
 
@@ -190,7 +206,7 @@ def gates(s: RewardState, c: TaskConfig) -> dict[str, np.ndarray]:
     lam = dist_hand_cup(s) < c.gates.d_approach
     mu = lam & (s.finger_touch.sum(axis=1) >= c.gates.c_finger) & ~fallen(s)
     v = mu & (cup_height(s) >= c.gates.h_lift)
-    rho = v & (dist_cup_target(s) < c.gates.d_pour)
+    rho = v & (dist_cup_pour_point(s) < c.gates.d_pour)
     return {"lambda": lam, "mu": mu, "v": v, "rho": rho}
 
 

@@ -15,13 +15,14 @@ H, R = 0.18, 0.042
 
 
 def state(**kw) -> rewards.RewardState:
-    """One env: mug upright at (0.55, 0, 0), palm 5 cm from its centre, open hand, bowl rim at (0.82, 0, 0.4)."""
+    """One env: mug upright at (0.55, 0, 0), palm 5 cm from its centre, open hand, bowl rim at (0.82, 0, 0.4),
+    rho's pour point 0.18 m above it."""
     base = dict(
         palm=np.array([[0.50, 0.0, 0.09]]),
         tips=np.array([[[0.55, -0.10, 0.14], [0.55, -0.10, 0.09], [0.55, -0.10, 0.04], [0.55, 0.10, 0.09]]]),
         mug_pos=np.array([[0.55, 0.0, 0.0]]), mug_axis=np.array([[0.0, 0.0, 1.0]]),
         mug_vel=np.array([[0.1, 0.0, 0.2]]), mug_omega=np.array([[0.0, 3.0, 0.0]]), mug_acc=np.array([[1.0, 2.0, 2.0]]),
-        target=np.array([[0.82, 0.0, 0.40]]), finger_touch=np.array([[False] * 4]), link_contacts=np.array([0]),
+        container=np.array([[0.82, 0.0, 0.40]]), pour_point=np.array([[0.82, 0.0, 0.58]]), finger_touch=np.array([[False] * 4]), link_contacts=np.array([0]),
         in_bowl_fraction=np.array([0.25]), mug_radius=R, mug_height=H)
     base.update(kw)
     return rewards.RewardState(**base)
@@ -50,18 +51,23 @@ def test_grasp_terms():
 
 def test_transport_and_pour_terms():
     s = state(mug_pos=np.array([[0.55, 0.0, 0.7]]))
-    assert rewards.r_lift(s, CFG)[0] == pytest.approx(0.5)  # capped
+    assert rewards.r_lift(s, CFG)[0] == pytest.approx(0.4)  # capped at the lift that clears the bowl's rim
     assert rewards.r_lift(state(mug_pos=np.array([[0.55, 0.0, 0.2]])), CFG)[0] == pytest.approx(0.2)
-    d = math.dist((0.55, 0.0, 0.18), (0.82, 0.0, 0.40))  # opening to the bowl rim centre
+    d = math.dist((0.55, 0.0, 0.18), (0.82, 0.0, 0.40))  # opening to the bowl rim centre (the container)
     assert rewards.r_cup_dist(state(), CFG)[0] == pytest.approx(math.exp(-2 * d))
+    # rho looks at the pour point: an opening 0.1 m from it is in, the same 0.1 m from the rim is not
+    near_point = state(mug_pos=np.array([[0.72, 0.0, 0.40]]), palm=np.array([[0.67, 0.0, 0.49]]),
+                       finger_touch=np.array([[True] * 4]))
+    assert rewards.dist_cup_pour_point(near_point)[0] == pytest.approx(0.1)
+    assert rewards.gates(near_point, CFG)["rho"][0]
     c = math.cos(math.radians(45))
     tilted = state(mug_axis=np.array([[c, 0.0, c]]))
     assert rewards.p_tilt(tilted, CFG)[0] == pytest.approx(-(1 - c))
     assert rewards.r_tilt(tilted, CFG)[0] == pytest.approx(1.0)  # the peak
     assert rewards.r_tilt(state(), CFG)[0] == pytest.approx(math.exp(-(45 / 20) ** 2))
-    side = state(mug_axis=np.array([[1.0, 0.0, 0.0]]), target=np.array([[1.0, 0.0, 0.0]]), mug_pos=np.array([[0.5, 0, 0]]))
-    assert rewards.r_align(side, CFG)[0] == pytest.approx(1.0)  # points at the target
-    away = state(mug_axis=np.array([[-1.0, 0.0, 0.0]]), target=np.array([[1.0, 0.0, 0.0]]), mug_pos=np.array([[0.5, 0, 0]]))
+    side = state(mug_axis=np.array([[1.0, 0.0, 0.0]]), container=np.array([[1.0, 0.0, 0.0]]), mug_pos=np.array([[0.5, 0, 0]]))
+    assert rewards.r_align(side, CFG)[0] == pytest.approx(1.0)  # points at the container
+    away = state(mug_axis=np.array([[-1.0, 0.0, 0.0]]), container=np.array([[1.0, 0.0, 0.0]]), mug_pos=np.array([[0.5, 0, 0]]))
     assert rewards.r_align(away, CFG)[0] == pytest.approx(0.0)
     assert rewards.p_cup_lin_acc(s, CFG)[0] == pytest.approx(-9.0)
     assert rewards.p_cup_lin_vel(s, CFG)[0] == pytest.approx(-0.05)
@@ -69,10 +75,28 @@ def test_transport_and_pour_terms():
     assert rewards.r_goal(s, CFG)[0] == 0.25
 
 
+def test_r_lift_measures_the_centre_so_a_turn_about_it_costs_nothing():
+    """r_lift reads how far the mug's centre rose: the same centre 0.3 m up pays the same upright, tilted
+    45 deg or 130 deg (the pour) about it, while the lowest point drops by up to 6 cm; a mug on the
+    floor upright, lying or upside down earns nothing."""
+    centre = np.array([0.55, 0.0, 0.3 + H / 2])
+    paid = []
+    for deg in (0.0, 45.0, 130.0):
+        a = math.radians(deg)
+        axis = np.array([math.sin(a), 0.0, math.cos(a)])
+        s = state(mug_pos=(centre - H / 2 * axis)[None], mug_axis=axis[None])
+        paid.append(rewards.r_lift(s, CFG)[0])
+        assert rewards.lift_height(s)[0] == pytest.approx(0.3)
+    assert paid == pytest.approx([0.3] * 3)
+    for pos, axis in (((0.55, 0.0, 0.0), (0.0, 0.0, 1.0)), ((0.55, 0.0, R), (1.0, 0.0, 0.0)),
+                      ((0.55, 0.0, H), (0.0, 0.0, -1.0))):
+        assert rewards.r_lift(state(mug_pos=np.array([pos]), mug_axis=np.array([axis])), CFG)[0] == 0.0
+
+
 def test_lift_height_is_how_far_the_mug_was_raised():
-    """The lift height is the mug's lowest point above the floor: a mug resting on the floor upside down
-    (its bottom 0.18 m up) or lying on its side has been raised by nothing, so neither passes the lift
-    gate nor earns r_lift, touched by four fingers or not; a tilted mug in the air is as high as its lowest rim point."""
+    """The lift gate's height is the mug's lowest point above the floor: a mug resting on the floor upside
+    down (its bottom 0.18 m up) or lying on its side has been raised by nothing, so neither passes the
+    lift gate, touched by four fingers or not; a tilted mug in the air is as high as its lowest rim point."""
     hold = dict(finger_touch=np.array([[True] * 4]))
     upside_down = state(mug_pos=np.array([[0.55, 0.0, H]]), mug_axis=np.array([[0.0, 0.0, -1.0]]),
                         palm=np.array([[0.50, 0.0, 0.09]]), **hold)
@@ -82,7 +106,6 @@ def test_lift_height_is_how_far_the_mug_was_raised():
         assert rewards.cup_height(s)[0] == pytest.approx(0.0, abs=1e-12)
         g = rewards.gates(s, CFG)
         assert g["lambda"][0] and not g["mu"][0] and not g["v"][0]  # touched, but lying there: not grasped
-        assert rewards.r_lift(s, CFG)[0] == pytest.approx(0.0, abs=1e-12)
     a = math.radians(30.0)
     tilted = state(mug_pos=np.array([[0.55, 0.0, 0.3]]), mug_axis=np.array([[math.sin(a), 0.0, math.cos(a)]]))
     assert rewards.cup_height(tilted)[0] == pytest.approx(0.3 - R * math.sin(a))
@@ -115,11 +138,11 @@ def test_gates_fire_in_order():
     g = rewards.gates(near, CFG)
     assert g["lambda"][0] and not g["mu"][0]
     # lifted high near the bowl but only 3 fingers: v and rho stay off (each needs the ones before)
-    up = state(palm=np.array([[0.76, 0.0, 0.29]]), mug_pos=np.array([[0.81, 0.0, 0.20]]),
+    up = state(palm=np.array([[0.76, 0.0, 0.49]]), mug_pos=np.array([[0.81, 0.0, 0.40]]),
                finger_touch=np.array([[True, True, True, False]]))
     g = rewards.gates(up, CFG)
     assert g["lambda"][0] and not g["mu"][0] and not g["v"][0] and not g["rho"][0]
-    held = state(palm=np.array([[0.76, 0.0, 0.29]]), mug_pos=np.array([[0.81, 0.0, 0.20]]),
+    held = state(palm=np.array([[0.76, 0.0, 0.49]]), mug_pos=np.array([[0.81, 0.0, 0.40]]),
                  finger_touch=np.array([[True] * 4]))
     g = rewards.gates(held, CFG)
     assert g["lambda"][0] and g["mu"][0] and g["v"][0] and g["rho"][0]
@@ -187,6 +210,7 @@ def test_ablation_presets_zero_exactly_their_stages():
         for s, terms in STAGE_TERMS.items():
             for t in terms:
                 assert (w[t] == DEFAULT_WEIGHTS[t]) if s in stages else (w[t] == 0.0), (name, t)
+        assert w["r_goal"] == DEFAULT_WEIGHTS["r_goal"] > 0, name  # the task completion reward is in no stage
     w, curriculum = ABLATIONS["goal_only"]
     assert not curriculum and [t for t in TERM_NAMES if w[t] != 0] == ["r_goal"]
     full = ablation("full")
