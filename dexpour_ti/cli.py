@@ -97,3 +97,14 @@ def fill_fraction(text: str) -> float:
     if v > 0.9:
         raise argparse.ArgumentTypeError(f"a fill level is a fraction of the mug's capacity in (0, 0.9], got {v}")
     return v
+
+
+def fill_range(text: str) -> tuple[float, float]:
+    """argparse type: "LOW,HIGH", two fill levels in (0, 0.9] with LOW <= HIGH."""
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"a fill range is LOW,HIGH (e.g. 0.3,0.7), got {text!r}")
+    low, high = (fill_fraction(x) for x in parts)
+    if low > high:
+        raise argparse.ArgumentTypeError(f"a fill range's LOW must not exceed its HIGH, got {text!r}")
+    return (low, high)

@@ -77,7 +77,10 @@ def record(env, expert, episodes: int, *, actor=None, beta: float = 1.0, noise: 
     traj = [{"obs": [], "act": [], "rew": []} for _ in range(B)]
     parts: list[tuple] = []
     returns, transfer = [], []
-    bar = tqdm(total=episodes, desc=desc, unit="ep", file=sys.stderr, leave=False)
+    # the bar counts the batch's control steps, what advances at a steady rate (the first one compiles):
+    # at most one time limit per round of B episodes
+    bar = tqdm(total=-(-episodes // B) * env.max_steps, desc=f"{desc} ({episodes} episodes)", unit="step",
+               file=sys.stderr, leave=False)
     while len(returns) < episodes:
         label = expert.act()
         a = np.clip(label + noise * rng.standard_normal(label.shape), -1.0, 1.0) if noise > 0 else label.copy()
@@ -98,12 +101,12 @@ def record(env, expert, episodes: int, *, actor=None, beta: float = 1.0, noise: 
                 parts.append((np.array(t["obs"]), np.array(t["act"]), np.array(t["rew"]), done))
                 returns.append(float(info["final_info"]["episode_return"][i]))
                 transfer.append(float(info["final_info"]["transfer_efficiency"][i]))
-                bar.update(1)
-                bar.set_postfix(transfer=f"{np.mean(transfer):.2f}")
+                bar.set_postfix(episodes=f"{len(returns)}/{episodes}", transfer=f"{np.mean(transfer):.2f}")
             traj[i] = {"obs": [], "act": [], "rew": []}
             if actor is not None:
                 drive_expert[i] = rng.random() < beta
         obs = next_obs
+        bar.update(1)
     bar.close()
     cat = [np.concatenate([p[k] for p in parts]) for k in range(4)]
     return Demos(cat[0].astype(np.float32), cat[1].astype(np.float32), cat[2], cat[3], np.array(returns),

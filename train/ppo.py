@@ -82,6 +82,14 @@ def write_summary(run: Path, env, model, iteration: int, wall_s: float) -> dict:
     return summary
 
 
+def train_fills(args) -> tuple[float, float]:
+    """The lowest and highest fill trained on: `--fill` alone, else `--fill-range` (one policy for all)."""
+    fill = getattr(args, "fill", None)  # None in a run config written before --fill-range: 0.7 then
+    if fill is not None:
+        return (fill, fill)
+    return tuple(getattr(args, "fill_range", None) or (0.7, 0.7))
+
+
 def build_task_config(args, p: TrainPreset):
     from dexpour_ti.physics.config import Liquid
     from dexpour_ti.task.config import Gates, TaskConfig, ablation
@@ -93,8 +101,10 @@ def build_task_config(args, p: TrainPreset):
     if getattr(args, "fluid_particles", None):  # the coarsest lattice whose fill holds that many particles
         from dexpour_ti.physics import scene
 
-        spacing["particle_spacing"] = scene.spacing_for_count(scene.MugGeometry(), args.fill, args.fluid_particles)
-    base = TaskConfig(num_envs=args.num_envs or p.num_envs, liquid=liquid, fill=args.fill, seed=args.seed,
+        spacing["particle_spacing"] = scene.spacing_for_count(scene.MugGeometry(), train_fills(args)[0],
+                                                              args.fluid_particles)
+    base = TaskConfig(num_envs=args.num_envs or p.num_envs, liquid=liquid, fill=train_fills(args)[1], seed=args.seed,
+                      fill_range=None if args.fill is not None else train_fills(args),
                       **OBSERVATIONS[args.obs], curriculum=p.curriculum(), **spacing,
                       episode_seconds=args.episode_seconds, action_mode=getattr(args, "action_mode", "joint"),
                       gates=Gates(grasp_shaping=getattr(args, "grasp_shaping", "mu")))
@@ -181,7 +191,7 @@ def render_video(run: Path, model, vec, cfg, iteration: int, args, say) -> None:
     path = export(run, model, vec, cfg, name=f"videos/policy_iter_{iteration:06d}.pt")
     out = run / "videos" / f"iter_{iteration:06d}"
     try:  # a side job: a machine without a Vulkan driver, say, fails here and the training goes on
-        render.main(["--checkpoint", str(path), "--liquid", args.liquid, "--fill", str(args.fill), "--out", str(out),
+        render.main(["--checkpoint", str(path), "--liquid", args.liquid, "--fill", str(train_fills(args)[1]), "--out", str(out),
                      "--no-png", "--every", "8", "--resolution", "480x272", "--backend", args.backend,
                      "--seed", str(args.seed)])
     except (Exception, SystemExit) as e:  # noqa: BLE001 - whatever the renderer raises, it is logged
@@ -203,7 +213,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--preset", default="cpu", choices=sorted(PRESETS), help="run size (train/presets.py)")
     p.add_argument("--num-envs", type=cli.positive_int, default=None, help="override the preset's env count (paper: 2048)")
     p.add_argument("--iterations", type=cli.positive_int, default=None, help="override the preset's PPO iterations")
-    p.add_argument("--fill", type=cli.fill_fraction, default=0.7, help="fill level of the mug")
+    p.add_argument("--fill", type=cli.fill_fraction, default=None,
+                   help="train at this one fill level of the mug (default: every reset draws one from --fill-range)")
+    p.add_argument("--fill-range", type=cli.fill_range, default=(0.3, 0.7),
+                   help="LOW,HIGH: each env's fill is drawn uniformly from it at every reset, so that one policy "
+                        "serves every fill the evaluation reports (the paper's 30 / 50 / 70 %%)")
     p.add_argument("--episode-seconds", type=cli.positive_float, default=14.0, help="episode time limit [s]")
     p.add_argument("--fluid-particles", type=cli.positive_int, default=None,
                    help="--liquid fluid: train on the coarsest PBF lattice whose fill holds at least this many "
@@ -461,8 +475,10 @@ def train(args: argparse.Namespace) -> int:
             say(f"[ppo] no reward plot ({e})")
     best_pt = run / "policy_best.pt"
     pick = best_pt if best_pt.is_file() else run / "policy.pt"
-    say(f"[ppo] evaluate and watch it:\n  python train/eval.py --checkpoint {pick} --liquid fluid --fill {args.fill} "
-        f"--episodes 10\n  python viz/render.py --checkpoint {pick} --liquid fluid --fill {args.fill} "
+    low, high = train_fills(args)
+    fills = f"--fill {low}" if low == high else "--fills 0.3,0.5,0.7"
+    say(f"[ppo] evaluate and watch it:\n  python train/eval.py --checkpoint {pick} --liquid fluid {fills} "
+        f"--episodes 10\n  python viz/render.py --checkpoint {pick} --liquid fluid --fill {high} "
         f"--out {run / 'render'}")
     env.close()
     return 0

@@ -41,6 +41,7 @@ def policy_task(task: dict) -> dict:
     from train.policy_io import SPACE_KEYS
 
     return {"episode_seconds": task["episode_seconds"], "trained_liquid": task["liquid"], "fill": task["fill"],
+            "fill_range": task.get("fill_range"),
             **{k: task[k] for k in SPACE_KEYS}}
 
 

@@ -163,6 +163,9 @@ class TaskConfig:
     """Proxy spheres in the mug (1-32); the curriculum overrides it while it runs."""
     fill: float = 0.7
     """Fill level of the mug (fraction of its capacity), in (0, 0.9]."""
+    fill_range: tuple[float, float] | None = None
+    """(low, high): each reset draws every env's fill uniformly from this range instead (one policy for
+    every fill; the trainer's default is the paper's evaluated 0.3-0.7); None: `fill` throughout."""
     particle_spacing: float = 0.01
     """PBF particle spacing [m] (fluid mode)."""
     proxy_radius: float = 0.01
@@ -215,12 +218,15 @@ class TaskConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        for f in (self.fill,) + tuple(self.fill_range or ()):
+            if not (0.0 < f <= 0.9) or not math.isfinite(f):
+                raise ValueError(f"fill level must be in (0, 0.9] (a fraction of the mug's capacity), got {f}")
+        if self.fill_range is not None and (len(self.fill_range) != 2 or self.fill_range[0] > self.fill_range[1]):
+            raise ValueError(f"fill_range must be (low, high) with low <= high, got {self.fill_range}")
         if self.num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
         if not isinstance(self.liquid, Liquid):
             raise ValueError(f"liquid must be a Liquid, got {self.liquid!r}")
-        if not (0.0 < self.fill <= 0.9) or not math.isfinite(self.fill):
-            raise ValueError(f"fill level must be in (0, 0.9] (a fraction of the mug's capacity), got {self.fill}")
         if not 1 <= self.num_spheres <= 32:
             raise ValueError(f"num_spheres must be in 1..32, got {self.num_spheres}")
         if self.action_mode not in ACTION_MODES:
@@ -232,6 +238,11 @@ class TaskConfig:
             raise ValueError("episode_seconds must be > 0")
         if self.curriculum is not None and not self.curriculum:
             raise ValueError("curriculum must be None or a non-empty tuple of stages")
+
+    @property
+    def fills(self) -> tuple[float, float]:
+        """The lowest and highest fill an env of this task can be reset to."""
+        return (self.fill, self.fill) if self.fill_range is None else tuple(self.fill_range)
 
     def weight(self, term: str) -> float:
         return float(self.weights.get(term, 0.0))

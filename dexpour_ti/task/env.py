@@ -79,9 +79,11 @@ class DexPourVecEnv(VectorEnv):
         self.cfg = cfg
         self.autoreset = autoreset
         self.num_envs = B = cfg.num_envs
-        if cfg.liquid == Liquid.FLUID and scene.fill_count(MugGeometry(), cfg.fill, cfg.particle_spacing) < 1:
-            raise ValueError(f"fill {cfg.fill} at spacing {cfg.particle_spacing} m gives no particle")
-        self.scene = build_scene(B, cfg.liquid, fill=cfg.fill, proxy_radius=cfg.proxy_radius,
+        lowest, highest = cfg.fills
+        if cfg.liquid == Liquid.FLUID and scene.fill_count(MugGeometry(), lowest, cfg.particle_spacing) < 1:
+            raise ValueError(f"fill {lowest} at spacing {cfg.particle_spacing} m gives no particle")
+        # the highest fill sets the particle capacity
+        self.scene = build_scene(B, cfg.liquid, fill=highest, proxy_radius=cfg.proxy_radius,
                                  spacing=cfg.particle_spacing, bowl_xy=cfg.bowl_nominal_xy)
         self.world, self.robot, self.model = self.scene.world, self.scene.robot, self.scene.model
         self.mug, self.bowl = self.world.cfg.mug, self.world.cfg.bowl
@@ -127,6 +129,7 @@ class DexPourVecEnv(VectorEnv):
         self.mug_vel_prev = np.zeros((B, 3))
         self.bowl_xy = np.tile(np.asarray(cfg.bowl_nominal_xy, float), (B, 1))
         self.particle_count = np.zeros(B, np.int64)
+        self.fill = np.full(B, cfg.fill)  # each env's fill in its current episode
         self.tracker = metrics.EpisodeTracker(B, list(TERM_NAMES))
         self._palm_targets: list[pin.SE3 | None] = [None] * B
         self.grip = np.zeros(B)  # synergy mode: the grip coordinate, 0 open .. 1 closed
@@ -198,15 +201,14 @@ class DexPourVecEnv(VectorEnv):
             bowl_xy.append(np.asarray(cfg.bowl_nominal_xy) + g.uniform(-1, 1, 2) * np.asarray(r.bowl_xy))
             q0.append(np.clip(constants.HOME_QPOS + g.uniform(-1, 1, D) * r.joint_noise,
                               constants.POSITION_LOWER, constants.POSITION_UPPER))
+            if cfg.fill_range is not None:  # drawn last: a fixed-fill env's draws are those without a range
+                self.fill[i] = g.uniform(*cfg.fill_range)
         mug_xy, bowl_xy, q0 = np.array(mug_xy), np.array(bowl_xy), np.array(q0)
         mug_pos = np.concatenate([mug_xy, np.zeros((len(env_ids), 1))], axis=1)
         self.world.set_mug_pose(env_ids, mug_pos)
         self.world.set_bowl_position(env_ids, bowl_xy)
         self.bowl_xy[env_ids] = bowl_xy
-        local, mass = liquid_points(self.mug, cfg.liquid, cfg.fill, num_proxies=self.num_spheres,
-                                    proxy_radius=cfg.proxy_radius, spacing=cfg.particle_spacing)
-        self.scene.place_liquid(env_ids, mug_pos, points=local, mass=mass)
-        self.particle_count[env_ids] = len(local)
+        self._fill_mugs(env_ids, mug_pos)
         q_all, qd_all = self.robot.state()
         q_all[env_ids] = q0
         qd_all[env_ids] = 0.0
@@ -225,6 +227,17 @@ class DexPourVecEnv(VectorEnv):
             self._palm_targets[i] = None
         self.grip[env_ids] = 0.0
         self.palm_reanchors[env_ids] = 0
+
+    def _fill_mugs(self, env_ids: np.ndarray, mug_pos: np.ndarray) -> None:
+        """Fill the listed envs' mugs (frames at mug_pos) to their `self.fill`; envs of one fill share a call."""
+        cfg = self.cfg
+        fills = self.fill[env_ids]
+        for f in np.unique(fills):
+            sel = fills == f
+            local, mass = liquid_points(self.mug, cfg.liquid, float(f), num_proxies=self.num_spheres,
+                                        proxy_radius=cfg.proxy_radius, spacing=cfg.particle_spacing)
+            self.scene.place_liquid(env_ids[sel], mug_pos[sel], points=local, mass=mass)
+            self.particle_count[env_ids[sel]] = len(local)
 
     # ------------------------------------------------------------------ stepping
     def _check_action(self, actions) -> np.ndarray:
@@ -319,6 +332,7 @@ class DexPourVecEnv(VectorEnv):
                                                    left=self.left_ever.copy(), blown=blown)
             final_info.update({k: v.copy() for k, v in self.ep_counts.items()})  # the episode's sums
             final_info["palm_reanchors"] = self.palm_reanchors.copy()
+            final_info["fill"] = self.fill.copy()
             final_obs = np.zeros_like(obs)
             final_obs[ids] = obs[ids]
             info["final_obs"] = final_obs

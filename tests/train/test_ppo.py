@@ -76,6 +76,23 @@ def test_fluid_particles_pick_the_coarsest_lattice_that_holds_them():
         ppo.parse_args(["--fluid-particles", "32"])  # proxies have no lattice
 
 
+def test_training_draws_the_fill_from_the_evaluated_range_unless_one_is_given():
+    """One policy for every fill: by default each reset draws the fill from 0.3-0.7 (the paper's 30 / 50
+    / 70 %); --fill trains at one; --fluid-particles sizes the lattice for the lowest fill trained."""
+    from dexpour_ti.physics import scene
+
+    a = ppo.parse_args([])
+    cfg = ppo.build_task_config(a, ppo.resolve_preset(a))
+    assert cfg.fill_range == (0.3, 0.7) and cfg.fills == (0.3, 0.7)
+    one = ppo.build_task_config(ppo.parse_args(["--fill", "0.5"]), ppo.resolve_preset(a))
+    assert one.fill_range is None and one.fills == (0.5, 0.5)
+    fl = ppo.build_task_config(ppo.parse_args(["--liquid", "fluid", "--fluid-particles", "32"]), ppo.resolve_preset(a))
+    assert scene.fill_count(scene.MugGeometry(), 0.3, fl.particle_spacing) >= 32
+    for bad in ("0.7,0.3", "0.3", "0.3,1.2"):
+        with pytest.raises(SystemExit):
+            ppo.parse_args(["--fill-range", bad])
+
+
 def test_best_score_ranks_transfer_then_return():
     eps = lambda tr, ret: [{"transfer_efficiency": tr, "episode_return": ret}] * 2  # noqa: E731
     assert ppo.best_score([]) is None
