@@ -46,6 +46,14 @@ def block_dim(items: int) -> int | None:
     return int(min(MAX_BLOCK, max(MIN_BLOCK, 2 ** round(math.log2(even)))))
 
 
+def env_block_dim() -> int | None:
+    """Envs per hand-out of a CPU loop whose per-env work is long and uneven, as a robot scene's
+    substep (tens of microseconds, more where the hand touches the mug): one, so that at the loop's end
+    a thread waits at most one env for the other (in blocks of 32, r32 kept 1.46 of 2 cores busy, with
+    one env 1.75; the result is the same). None on a GPU: the backend's."""
+    return 1 if on_cpu() else None
+
+
 def serial(num_envs: int) -> bool:
     """Whether a loop over `num_envs` envs runs on the launching thread: with one env nothing can run
     in parallel, and a loop through the pool costs a round trip (waking the workers, waiting for the

@@ -62,6 +62,7 @@ class RobotInWorld:
         self.dyn = ArticulationDynamics(model, B, gravity=world.cfg.gravity)
         self.kin = self.dyn.kin
         self.h = world.cfg.dt
+        self.env_block = pool.env_block_dim()  # hand-outs of the per-env substep loops
         self.gravity_compensation = gravity_compensation
         self.jac = ti.Vector.field(3, ti.f64, shape=(B, model.num_spheres, model.dof))  # d centre / d q_j, listed
         self.pushed = ti.field(ti.i32, shape=B)  # _func_pending_env found impulses: jn, work hold their response
@@ -523,6 +524,7 @@ class RobotInWorld:
     def _kernel_substep(self, alpha: float, h: ti.f64, inv_h2: ti.f64, reuse: ti.i32):
         """A whole substep with proxies, one loop over the envs: prediction, the articulation's step,
         broad phase, W, the proxies' lists, the iterations, the impulses applied, velocities."""
+        ti.loop_config(block_dim=self.env_block)
         for i_env in range(self.num_envs):
             self._func_substep_begin_env(i_env, alpha, h, reuse)
             self.world.func_neighbours_env(i_env)
@@ -538,6 +540,7 @@ class RobotInWorld:
     def _kernel_substep_begin(self, alpha: float, h: ti.f64, reuse: ti.i32):
         """With PBF, the substep's stages before the iterations, one loop over the envs, then the liquid's
         neighbour lists."""
+        ti.loop_config(block_dim=self.env_block)
         for i_env in range(self.num_envs):
             self._func_substep_begin_env(i_env, alpha, h, reuse)
         self.world.grid.func_build(pool.LOOPS, 0, self.world.x, self.world.num_active)
@@ -546,6 +549,7 @@ class RobotInWorld:
     def _kernel_substep_end(self, h: ti.f64, inv_h2: ti.f64):
         """With PBF, the substep's stages after the iterations, one loop over the envs, then the liquid's
         viscosity."""
+        ti.loop_config(block_dim=self.env_block)
         for i_env in range(self.num_envs):
             self._func_substep_end_env(i_env, h, inv_h2)
         self.world.func_viscosity(pool.LOOPS, 0)

@@ -24,13 +24,18 @@ def test_particle_loops_get_power_of_two_blocks_of_about_the_wanted_hand_outs(mo
     assert pool.block_dim(8000 * threads // 2) == 256  # one env of 8000 particles on two threads
 
 
+def test_a_robot_substep_loop_hands_out_one_env_at_a_time_on_the_cpu(monkeypatch):
+    monkeypatch.setattr(pool, "on_cpu", lambda: True)
+    assert pool.env_block_dim() == 1
+
+
 def test_only_a_single_env_loop_is_serial():
     assert pool.serial(1) and not pool.serial(2) and not pool.serial(64)
 
 
 def test_off_the_cpu_loops_keep_the_backends_blocks_and_no_crew_is_built(monkeypatch):
     monkeypatch.setattr(pool, "on_cpu", lambda: False)
-    assert pool.block_dim(8000) is None
+    assert pool.block_dim(8000) is None and pool.env_block_dim() is None
     with pytest.raises(ValueError, match="CPU only"):
         pool.Crew(max_stages=4)
 
