@@ -187,9 +187,20 @@ class WorldConfig:
     (counted, World.clamp_counts). An env is flagged as blown up when its mug leaves |x|, |y| < this, or
     anything leaves z in [-0.5, this]."""
     max_speed: float = 20.0
-    """An env is flagged as blown up when a particle or the mug moves faster [m/s]."""
+    """An env is flagged as blown up when a particle moves faster [m/s] (checked every substep)."""
+    broad_phase_speed: float = 20.0
+    """[m/s] What the once-per-substep broad phases allow a body to move within a substep (their margin
+    is this x h plus a contact's reach); its own setting, not a health bound."""
+    reach_height: float = 2.0
+    """[m] The highest anything can lift the mug to: the mug's health bound allows a fall from there."""
+    health_margin: float = 1.5
+    """The mug's health bound is this times the fastest a push and a fall can make it move (World)."""
     particle_speed_cap: float = 0.0
     """Clamp particle speeds to this [m/s] (0: one particle radius per substep; prevents tunnelling)."""
+    max_depenetration_speed: float = 1.0
+    """[m/s] The fastest a static shape (floor, stand, bowl) pushes the mug out of an overlap: over a
+    substep the mug's points separate from the shape by at most this x h beyond undoing their approach,
+    so a deep overlap resolves over substeps instead of throwing the mug (counted, World.clamp_counts)."""
 
     def __post_init__(self) -> None:
         if self.num_envs < 1:
@@ -200,6 +211,8 @@ class WorldConfig:
             raise ValueError("ctrl_dt must be > 0 and substeps >= 1")
         if not 0 <= self.dynamic_friction <= self.static_friction:
             raise ValueError("need 0 <= dynamic_friction <= static_friction")
+        if self.max_depenetration_speed <= 0:
+            raise ValueError(f"max_depenetration_speed must be > 0, got {self.max_depenetration_speed}")
 
     @property
     def dt(self) -> float:

@@ -35,28 +35,44 @@ def quat_to_mat(q):
 
 
 @ti.func
+def quat_from_rotation_vector(theta):
+    """Unit quaternion of the rotation by the rotation vector theta [rad] (the exponential map)."""
+    angle = theta.norm()
+    out = ti.Vector([1.0, 0.5 * theta[0], 0.5 * theta[1], 0.5 * theta[2]])  # (first order below 1e-8 rad)
+    if angle > 1e-8:
+        s = ti.sin(0.5 * angle) / angle
+        out = ti.Vector([ti.cos(0.5 * angle), s * theta[0], s * theta[1], s * theta[2]])
+    return out
+
+
+@ti.func
 def quat_integrate(q, omega, h):
-    """q advanced by the world angular velocity omega [rad/s] over h [s]: q + h/2 [omega, 0] q, normalised."""
-    dq = quat_mul(ti.Vector([0.0, omega[0], omega[1], omega[2]]), q)
-    out = q + 0.5 * h * dq
-    return out.normalized()
+    """q advanced by the world angular velocity omega [rad/s] over h [s]: exp(h omega) q, normalised.
+    Exact for a constant omega, and the inverse of `quat_angular_velocity`: a first-order step
+    (q + h/2 [omega, 0] q, normalised) turns by 2 atan(h |omega| / 2) instead of h |omega|, and a free
+    mug spinning at 200 rad/s lost 99 % of its spin in a second."""
+    return quat_mul(quat_from_rotation_vector(h * omega), q).normalized()
 
 
 @ti.func
 def quat_apply_rotation(q, dtheta):
-    """q rotated by a small world rotation vector dtheta [rad] (Müller et al. 2020, Eq. 9), normalised."""
-    dq = quat_mul(ti.Vector([0.0, dtheta[0], dtheta[1], dtheta[2]]), q)
-    out = q + 0.5 * dq
-    return out.normalized()
+    """q rotated by the world rotation vector dtheta [rad] (a position correction, Müller et al. 2020,
+    Eq. 9, with the exact exponential map), normalised."""
+    return quat_mul(quat_from_rotation_vector(dtheta), q).normalized()
 
 
 @ti.func
 def quat_angular_velocity(q, q_prev, h):
-    """World angular velocity [rad/s] that takes q_prev to q in h [s] (Müller et al. 2020, Alg. 2)."""
+    """World angular velocity [rad/s] that takes q_prev to q in h [s] (Müller et al. 2020, Alg. 2, with
+    the exact logarithm: the rotation angle 2 atan2(|v|, w) of dq = q q_prev^*, not 2 |v|)."""
     dq = quat_mul(q, quat_conj(q_prev))
-    omega = 2.0 / h * ti.Vector([dq[1], dq[2], dq[3]])
     if dq[0] < 0:
-        omega = -omega
+        dq = -dq
+    v = ti.Vector([dq[1], dq[2], dq[3]])
+    s = v.norm()
+    omega = 2.0 / h * v
+    if s > 1e-8:
+        omega = (2.0 * ti.atan2(s, dq[0]) / (h * s)) * v
     return omega
 
 

@@ -20,13 +20,17 @@ from dexpour_ti.physics import sdf
 from dexpour_ti.physics.config import CouplerConfig, per_env_loops
 from dexpour_ti.physics.world import World
 
+PARTICLE_SPHERE_SLOTS = 4
+"""Robot spheres a particle records a reaction for per iteration: a particle in the gap between
+overlapping finger spheres touches two or three."""
+
 
 @ti.data_oriented
 class SphereContacts:
     """`num_spheres` spheres per env in `world`, placed by an outside body (see the module doc)."""
 
     STATE = ("rs_pos", "rs_pos_prev", "rs_imp", "rs_imp_sub", "rs_mug_normal_imp", "rs_anchor", "rs_anchored",
-             "rs_anchor_next", "rs_give", "friction_capped", "depen_capped")
+             "rs_anchor_next", "rs_give", "friction_capped", "depen_capped", "p_rs_overflow")
     """Carried from one control step to the next (physics/state.py)."""
     PARAMS = ("rs_radius", "rs_w", "rs_mu")
     """Set by the body or per env: radii, effective inverse masses, friction."""
@@ -80,8 +84,10 @@ class SphereContacts:
         self.rs_static_near_count = ti.field(ti.i32, shape=B)
         self.rs_listed = ti.field(ti.i32, shape=(B, S))  # in any list: the spheres whose W the solve reads
         self.rs_listed_count = ti.field(ti.i32, shape=B)
-        self.p_rs_index = ti.field(ti.i32, shape=(B, N))  # the sphere that pushed particle i last, or -1
-        self.p_rs_imp = ti.Vector.field(3, float, shape=(B, N))  # and its impulse on that sphere
+        K = PARTICLE_SPHERE_SLOTS
+        self.p_rs_index = ti.field(ti.i32, shape=(B, N, K))  # the spheres that pushed particle i, or -1
+        self.p_rs_imp = ti.Vector.field(3, float, shape=(B, N, K))  # and its impulse on each
+        self.p_rs_overflow = ti.field(ti.i32, shape=B)  # particle-iterations that met more spheres than slots
         self.rs_give.fill(1.0)
         self.set_friction(None, world.cfg.static_friction, world.cfg.dynamic_friction)
 
@@ -145,6 +151,7 @@ class SphereContacts:
         for i_env in range(self.num_envs):
             self.friction_capped[i_env] = 0
             self.depen_capped[i_env] = 0
+            self.p_rs_overflow[i_env] = 0
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
             self.rs_imp[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_mug_normal_imp[i_env, i_s] = 0.0
@@ -302,10 +309,11 @@ class SphereContacts:
                     w_m *= self.rs_give[i_env, i_s]
                 if w_m + w_s > 0:
                     dp = (ps - self.rs_pos_prev[i_env, i_s]) - (pc - self.world.mug_point_prev(i_env, pc, rot))
-                    # the overlap the approach made this substep, and at most max_depenetration_speed
-                    # * h more per iteration: a deep overlap (a finger at its stop) resolves over
-                    # substeps without launching the mug, a fast link pushes the mug, never through it
-                    allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(nw), 0.0)
+                    # the overlap the approach made this substep undone, and the pair separates at most
+                    # at max_depenetration_speed over the substep (whatever the iterations): a deep
+                    # overlap (a finger at its stop) resolves over substeps without launching the mug,
+                    # a fast link pushes the mug, never through it
+                    allowed = ti.max(self.cfg.max_depenetration_speed * self.world.h - dp.dot(nw), 0.0)
                     dlam = self._func_capped_depth(i_env, rs - d, allowed) / (w_m + w_s)
                     self.rs_give_pred[i_env, i_s] = w_model * dlam
                     self.rs_give_local[i_env, i_s] = rot.transpose() @ (pc - self.world.mug_com[i_env])
@@ -373,8 +381,8 @@ class SphereContacts:
 
     @ti.func
     def _func_capped_depth(self, i_env, depth, allowed):
-        """The part of an overlap one iteration resolves, min(depth, allowed); a cap that bites is
-        counted in depen_capped[env]."""
+        """The part of an overlap an iteration resolves, min(depth, allowed), `allowed` what is left of the
+        substep's separation at max_depenetration_speed; a cap that bites is counted in depen_capped[env]."""
         if depth > allowed:
             self.depen_capped[i_env] += 1
         return ti.min(depth, allowed)
@@ -409,7 +417,7 @@ class SphereContacts:
                 w_s = n.dot(self.rs_w[i_env, i_s] @ n)
                 if w_s > 0:
                     dp = ps - self.rs_pos_prev[i_env, i_s]
-                    allowed = self.cfg.max_depenetration_speed * self.world.h + ti.max(-dp.dot(n), 0.0)
+                    allowed = ti.max(self.cfg.max_depenetration_speed * self.world.h - dp.dot(n), 0.0)
                     imp = self._func_capped_depth(i_env, rs - d, allowed) / w_s * n
                     self.rs_imp[i_env, i_s] += imp
                     self.rs_imp_sub[i_env, i_s] += imp
@@ -417,31 +425,40 @@ class SphereContacts:
 
     @ti.func
     def _func_sphere_particle(self, i_env, i_p):
-        """Particle i_p pushed out of robot spheres; its impulse is kept (summed per env in order later).
+        """Particle i_p pushed out of the robot spheres it overlaps, each where the substep's impulses so
+        far put it (its pending move); the reaction on each sphere is kept (summed per env in order
+        later), up to PARTICLE_SPHERE_SLOTS spheres per particle and iteration: the particle is pushed
+        out of no sphere whose reaction it cannot record (counted, the rest left to the next iteration),
+        so momentum is kept.
 
         Only the spheres the substep's broad phase listed as reaching the particles are tested.
         """
         r = self.world.radius
-        best = -1
-        imp = ti.Vector.zero(float, 3)
+        K = ti.static(PARTICLE_SPHERE_SLOTS)
+        for k in ti.static(range(K)):
+            self.p_rs_index[i_env, i_p, k] = -1
+            self.p_rs_imp[i_env, i_p, k] = ti.Vector.zero(float, 3)
+        used = 0
         xi = self.world.x[i_env, i_p]
         w_p = 1.0 / self.world.particle_mass[i_env]
         for k in range(self.rs_near_count[i_env]):
             i_s = self.rs_near[i_env, k]
             rs = self.rs_radius[i_env, i_s]
             if rs > 0:
-                dvec = xi - self.rs_pos[i_env, i_s]
+                dvec = xi - (self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s])
                 dist = dvec.norm()
                 if 1e-9 < dist < r + rs:
-                    n = dvec / dist
-                    w_s = n.dot(self.rs_w[i_env, i_s] @ n)
-                    dlam = (r + rs - dist) / (w_p + w_s)
-                    xi += w_p * dlam * n
-                    imp = -dlam * n
-                    best = i_s
+                    if used < K:
+                        n = dvec / dist
+                        w_s = n.dot(self.rs_w[i_env, i_s] @ n)
+                        dlam = (r + rs - dist) / (w_p + w_s)
+                        xi += w_p * dlam * n
+                        self.p_rs_index[i_env, i_p, used] = i_s
+                        self.p_rs_imp[i_env, i_p, used] = -dlam * n
+                        used += 1
+                    else:
+                        self.p_rs_overflow[i_env] += 1
         self.world.x[i_env, i_p] = xi
-        self.p_rs_index[i_env, i_p] = best
-        self.p_rs_imp[i_env, i_p] = imp
 
     @ti.func
     def _func_particle_pass(self, dx: ti.template()):
@@ -463,8 +480,9 @@ class SphereContacts:
             if ti.static(world.has_mug):
                 world.func_particle_mug(i_env, i_p)
         else:
-            self.p_rs_index[i_env, i_p] = -1
-            self.p_rs_imp[i_env, i_p] = ti.Vector.zero(float, 3)
+            for k in ti.static(range(PARTICLE_SPHERE_SLOTS)):
+                self.p_rs_index[i_env, i_p, k] = -1
+                self.p_rs_imp[i_env, i_p, k] = ti.Vector.zero(float, 3)
             if ti.static(world.has_mug):
                 world.p_imp_lin[i_env, i_p] = ti.Vector.zero(float, 3)
                 world.p_imp_ang[i_env, i_p] = ti.Vector.zero(float, 3)
@@ -482,10 +500,11 @@ class SphereContacts:
         as theirs), and the mug vs the static shapes."""
         world = self.world
         for i_p in range(world.num_active[i_env]):
-            i_s = self.p_rs_index[i_env, i_p]
-            if i_s >= 0:
-                self.rs_imp[i_env, i_s] += self.p_rs_imp[i_env, i_p]
-                self.rs_imp_sub[i_env, i_s] += self.p_rs_imp[i_env, i_p]
+            for k in ti.static(range(PARTICLE_SPHERE_SLOTS)):
+                i_s = self.p_rs_index[i_env, i_p, k]
+                if i_s >= 0:
+                    self.rs_imp[i_env, i_s] += self.p_rs_imp[i_env, i_p, k]
+                    self.rs_imp_sub[i_env, i_s] += self.p_rs_imp[i_env, i_p, k]
         if ti.static(world.has_mug):
             if world.mug_kinematic[i_env] == 0:
                 lin, ang = world.func_particle_impulses_on_mug(i_env)
@@ -535,6 +554,11 @@ class SphereContacts:
         """Per env: how often, over the last step, a sphere-mug contact's friction met the Coulomb cone
         (contact-iterations; the contact slid there), (num_envs,) int."""
         return self.friction_capped.to_numpy()
+
+    def particle_sphere_overflow_count(self) -> np.ndarray:
+        """Per env: particle-iterations, over the last step, that overlapped more robot spheres than
+        PARTICLE_SPHERE_SLOTS (the rest resolved in a later iteration), (num_envs,) int."""
+        return self.p_rs_overflow.to_numpy()
 
     def depenetration_cap_count(self) -> np.ndarray:
         """Per env: how often, over the last step, a sphere's overlap (with the mug or a static shape) was

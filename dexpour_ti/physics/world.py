@@ -73,7 +73,7 @@ class World:
         self.mug_bound = math.hypot(r_out_, max(self.mug_com_height, h_ - self.mug_com_height))
         # how far anything in a healthy env moves within a substep (faster is flagged as blown up),
         # plus a contact's reach: what the once-per-substep broad phases add to their bounds
-        self.broad_margin = cfg.max_speed * cfg.dt + 0.005
+        self.broad_margin = cfg.broad_phase_speed * cfg.dt + 0.005
         self.mug_com = ti.Vector.field(3, float, shape=B)
         self.mug_com_prev = ti.Vector.field(3, float, shape=B)
         self.mug_quat = ti.Vector.field(4, float, shape=B)
@@ -118,6 +118,14 @@ class World:
         self.speed_capped = ti.field(ti.i32, shape=B)  # particle-substeps whose speed met speed_cap
         self.overflowed = ti.field(ti.i32, shape=B)  # neighbours the full lists dropped, summed over substeps
         self.at_room_wall = ti.field(ti.i32, shape=B)  # particles against the room's walls at the step's end
+        self.mug_depen_capped = ti.field(ti.i32, shape=B)  # mug-static point-iterations at the push-out cap
+        # the fastest anything in the env can push the mug at [m/s] and turn it at [rad/s] (set by the
+        # body that pushes it, each step: the robot's hand at its joints' velocity limits; 0 without)
+        # a substep's health check failed (a particle past max_speed, the mug past its bounds): blown_up
+        # at the step's end (within the step, particles read blown_up while others would write it)
+        self.unhealthy = ti.field(ti.i32, shape=B)
+        self.push_speed = ti.field(float, shape=B)
+        self.push_spin = ti.field(float, shape=B)
         # the liquid
         if self.fluid_mode:
             self.pbf = PBFSolver(B, N, cfg.particle_spacing, cfg.fluid, cfg.fluid.max_neighbours)
@@ -234,6 +242,7 @@ class World:
         self.speed_capped[i_env] = 0
         self.overflowed[i_env] = 0
         self.at_room_wall[i_env] = 0
+        self.mug_depen_capped[i_env] = 0
         if ti.static(self.fluid_mode):
             self.pbf.capped[i_env] = 0
         self.mug_static_imp[i_env] = ti.Vector.zero(float, 3)
@@ -305,7 +314,8 @@ class World:
 
     @ti.func
     def _func_predict_mug(self, i_env, alpha):
-        """The mug under gravity with its gyroscopic term, or (kinematic) at fraction alpha of its path."""
+        """The mug under gravity with its gyroscopic term (its kinetic energy kept), or (kinematic) at
+        fraction alpha of its path."""
         h = self.h
         g = ti.Vector(self.cfg.gravity)
         if ti.static(self.has_mug):
@@ -320,7 +330,12 @@ class World:
                     inv_i = self.mug_inv_inertia_world(rot)
                     inertia = inv_i.inverse()
                     w = self.mug_omega[i_env]
-                    w += h * (inv_i @ (-w.cross(inertia @ w)))  # gyroscopic term
+                    e0 = w.dot(inertia @ w)
+                    w += h * (inv_i @ (-w.cross(inertia @ w)))  # gyroscopic term (explicit Euler)
+                    # which does no work (w . (w x I w) = 0): the explicit step's O(h^2) gain undone
+                    e1 = w.dot(inertia @ w)
+                    if e1 > 0:
+                        w *= ti.sqrt(e0 / e1)
                     self.mug_omega[i_env] = w
                     self.mug_com[i_env] += h * self.mug_vel[i_env]
                     self.mug_quat[i_env] = math3d.quat_integrate(self.mug_quat[i_env], w, h)
@@ -460,7 +475,15 @@ class World:
                     p = self.mug_com[i_env] + arm
                     d, n = self.static_sdf(i_env, p, which)
                     if d < 0:
-                        dl = -d / self.mug_w(i_env, arm, n, inv_i)
+                        # the point's approach this substep undone, and it leaves at most at
+                        # max_depenetration_speed: a deep overlap resolves over substeps (counted)
+                        moved_out = (p - self.mug_point_prev(i_env, p, rot)).dot(n)
+                        allowed = ti.max(self.cfg.max_depenetration_speed * self.h - moved_out, 0.0)
+                        depth = -d
+                        if depth > allowed:
+                            depth = allowed
+                            self.mug_depen_capped[i_env] += 1
+                        dl = depth / self.mug_w(i_env, arm, n, inv_i)
                         lin += dl * n
                         ang += arm.cross(dl * n)
                         lam += dl
@@ -587,10 +610,13 @@ class World:
             # but exact (no float32 cancellation) for a particle that no constraint touched
             x_pred = self.x_prev[i_env, i_p] + self.h * self.v[i_env, i_p]
             self.v[i_env, i_p] += (self.x[i_env, i_p] - x_pred) * (1.0 / self.h)
+            if not self.v[i_env, i_p].norm() < self.cfg.max_speed:  # every substep (NaN fails too)
+                self.unhealthy[i_env] = 1  # (blown_up follows at the step's end: particles read it now)
 
     @ti.func
     def _func_velocities_mug(self, i_env):
-        """The substep's neighbour overflow counted; the mug's velocities from its poses."""
+        """The substep's neighbour overflow counted; the mug's velocities from its poses, and the env
+        marked unhealthy where they pass the mug's bounds (`func_mug_bounds`)."""
         inv_h = 1.0 / self.h
         self.overflowed[i_env] += self.grid.overflow[i_env]
         if ti.static(self.has_mug):
@@ -600,6 +626,24 @@ class World:
                 self.mug_vel[i_env] = (self.mug_com[i_env] - self.mug_com_prev[i_env]) * inv_h
                 self.mug_omega[i_env] = math3d.quat_angular_velocity(
                     self.mug_quat[i_env], self.mug_quat_prev[i_env], self.h)
+                if self.mug_kinematic[i_env] == 0:
+                    speed, spin = self.func_mug_bounds(i_env)
+                    if not (self.mug_vel[i_env].norm() < speed and self.mug_omega[i_env].norm() < spin):
+                        self.unhealthy[i_env] = 1  # (NaN fails the test too)
+
+    @ti.func
+    def func_mug_bounds(self, i_env):
+        """(speed [m/s], spin [rad/s]) a healthy env's free mug stays below, from energy: a push gives it
+        at most the pusher's speed (push_speed) and a static shape's push-out max_depenetration_speed,
+        a fall from reach_height at most 2 g of height, so |v| <= sqrt((push + push-out)^2 + 2 g (reach
+        - z)); a push at its rim turns it at most that over its outer radius, plus the pusher's own
+        turn. Both times health_margin."""
+        g = ti.Vector(self.cfg.gravity).norm()
+        fall = 2.0 * g * ti.max(self.cfg.reach_height - self.mug_com[i_env][2], 0.0)
+        push = self.push_speed[i_env] + self.cfg.max_depenetration_speed
+        v = ti.sqrt(push * push + fall)
+        margin = self.cfg.health_margin
+        return margin * v, margin * (v / self.mug_dims[1] + self.push_spin[i_env])
 
     @ti.kernel
     def _kernel_end_step(self, inv_force_scale: float):
@@ -614,26 +658,25 @@ class World:
     @ti.func
     def _stage_end_env(self, i_env, _j, inv_force_scale: ti.template()):
         lim = self.cfg.world_half_extent
-        vmax = self.cfg.max_speed
         self.mug_static_force[i_env] = self.mug_static_imp[i_env] * inv_force_scale
         c = self.mug_com[i_env]
         ok = True
-        if ti.static(self.has_mug):
+        if ti.static(self.has_mug):  # (its speed and spin: every substep, _func_velocities_mug)
             ok = ti.abs(c[0]) < lim and ti.abs(c[1]) < lim and -0.5 < c[2] < lim
-            ok = ok and self.mug_vel[i_env].norm() < vmax and self.mug_omega[i_env].norm() < 100.0 * vmax
+        if self.unhealthy[i_env] == 1:
+            ok = False
+            self.unhealthy[i_env] = 0
         if not ok:
             self.blown_up[i_env] = 1
 
     @ti.func
     def _stage_end_particle(self, i_env, i_p, _arg: ti.template()):
         lim = self.cfg.world_half_extent
-        vmax = self.cfg.max_speed
         at_wall = lim - self.radius - 1e-4
         if i_p < self.num_active[i_env]:
             xi = self.x[i_env, i_p]
             ok = ti.abs(xi[0]) < lim and ti.abs(xi[1]) < lim and -0.5 < xi[2] < lim
-            ok = ok and self.v[i_env, i_p].norm() < vmax  # false for NaN too
-            if not ok:
+            if not ok:  # (the speed: every substep, _func_velocity_particle)
                 self.blown_up[i_env] = 1
             elif ti.max(ti.abs(xi[0]), ti.abs(xi[1])) > at_wall:
                 self.at_room_wall[i_env] += 1
@@ -943,8 +986,10 @@ class World:
     def clamp_counts(self) -> dict[str, np.ndarray]:
         """Per env, over the last control step, (num_envs,) int each: particle-substeps whose speed was
         capped at `speed_cap` (the no-tunnelling bound), PBF corrections capped at a quarter spacing
-        (0 with proxies), neighbours dropped by full lists, and particles against the room's walls at the
-        step's end (spilled liquid that slid to the edge of the world)."""
+        (0 with proxies), mug-static contact point-iterations whose push-out met
+        max_depenetration_speed, neighbours dropped by full lists, and particles against the room's
+        walls at the step's end (spilled liquid that slid to the edge of the world)."""
         pbf = self.pbf.capped.to_numpy() if self.fluid_mode else np.zeros(self.num_envs, np.int32)
         return {"speed_capped_particles": self.speed_capped.to_numpy(), "pbf_capped_corrections": pbf,
+                "mug_depenetration_caps": self.mug_depen_capped.to_numpy(),
                 "neighbour_overflow": self.overflowed.to_numpy(), "room_wall_particles": self.at_room_wall.to_numpy()}

@@ -48,7 +48,7 @@ class RobotInWorld:
     """A `World` with the Franka + Allegro articulation coupled to it (one robot per env) through the
     collision spheres' contacts (`contacts`)."""
 
-    STATE = ("push_dir", "limit_clamps", "stop_locks", "tau_contact", "tau_drive")
+    STATE = ("push_dir", "limit_clamps", "impulse_velocity_clamps", "stop_locks", "tau_contact", "tau_drive")
     """Carried from one control step to the next (physics/state.py), besides the world's, the
     contacts' and the articulation's."""
     PARAMS = ()
@@ -69,6 +69,8 @@ class RobotInWorld:
         self.push_dir = ti.field(ti.i32, shape=(B, model.dof))  # sign of the last contact step dq per joint
         self.limit_clamps = ti.field(ti.i32, shape=B)  # joints a contact impulse pushed onto a stop, this step
         self.stop_locks = ti.field(ti.i32, shape=B)  # stops met within a substep's iterations, this step
+        # joint-substeps the contacts' move left faster than the joint's velocity limit, held there
+        self.impulse_velocity_clamps = ti.field(ti.i32, shape=B)
         self.a_extra = ti.field(ti.i32, shape=B)  # joints (bits) the substep's iterations found pushed onto a stop
         self.a_relock = ti.field(ti.i32, shape=B)  # the system is to be factored (again) before the next pass
         self.tau_contact = ti.field(ti.f64, shape=(B, model.dof))  # sums over the step's substeps [N m]:
@@ -100,6 +102,11 @@ class RobotInWorld:
         tips = [int(np.flatnonzero(model.sphere_link == model.link_index(t))[0]) for t in constants.FINGERTIP_LINKS]
         self.tip_spheres = np.array(tips)
         self.contacts.rs_radius.from_numpy(np.broadcast_to(model.sphere_radius.astype(np.float32), (B, S)).copy())
+        # the world's health bound on the mug: how fast the spheres can push it and turn it
+        self.sphere_dofs = ti.field(ti.i32, shape=(S, D))  # 1: joint j moves sphere s
+        self.sphere_dofs.from_numpy(anc[model.sphere_link].astype(np.int32))
+        spin = float((anc[model.sphere_link] * constants.VELOCITY_LIMIT).sum(axis=1).max())
+        world.push_spin.fill(spin)  # [rad/s] the fastest a link turns: its joints' limits summed
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
@@ -143,7 +150,14 @@ class RobotInWorld:
                     if q_new < self.dyn.lower[i] - STOP_TOLERANCE or q_new > self.dyn.upper[i] + STOP_TOLERANCE:
                         self.limit_clamps[i_env] += 1  # (a locked joint's rounding-level overshoot is not)
                     q_new = ti.min(ti.max(q_new, self.dyn.lower[i]), self.dyn.upper[i])
-                self.dyn.qd[i_env, i] += (q_new - q) / h
+                # the joint moves by the impulses' step, and no faster than its velocity limit after it
+                # (the drive step's bound, which the impulses would otherwise pass until the next one)
+                v = self.dyn.qd[i_env, i] + (q_new - q) / h
+                lim = self.dyn.vel_limit[i]
+                if ti.abs(v) > lim:
+                    v = ti.min(ti.max(v, -lim), lim)
+                    self.impulse_velocity_clamps[i_env] += 1
+                self.dyn.qd[i_env, i] = v
                 self.dyn.q[i_env, i] = q_new
             self.kin.forward_env(i_env)
             self._func_sphere_positions_env(i_env)
@@ -558,6 +572,7 @@ class RobotInWorld:
         """The step's records cleared; the drives' gravity feed-forward at the current pose (on the
         device: no host round-trip per step)."""
         self.limit_clamps.fill(0)
+        self.impulse_velocity_clamps.fill(0)
         self.stop_locks.fill(0)
         self.dyn.velocity_clamped.fill(0)
         self.dyn.factorisations.fill(0)
@@ -569,6 +584,24 @@ class RobotInWorld:
         else:
             self.dyn.tau_ff.fill(0)
             self.kin._kernel_forward()
+        self._kernel_push_speed()
+
+    @ti.kernel
+    def _kernel_push_speed(self):
+        """The world's push_speed per env: the fastest any point of a sphere could move with every joint
+        at its velocity limit, in the current pose, max_s sum_j vmax_j (|a_j x (c_s - o_j)| + r_s) (the
+        triangle inequality over the joints' contributions): the most the robot can push the mug at."""
+        for i_env in range(self.num_envs):
+            best = 0.0
+            for i_s in range(self.num_spheres):
+                c = self.contacts.rs_pos[i_env, i_s]
+                r = self.contacts.rs_radius[i_env, i_s]
+                v = 0.0
+                for j in range(self.dyn.dof):
+                    if self.sphere_dofs[i_s, j] == 1:
+                        v += self.dyn.vel_limit[j] * (self._func_jacobian_column(i_env, j, c).norm() + r)
+                best = ti.max(best, v)
+            self.world.push_speed[i_env] = best
 
     def _articulation_step(self, mass_matrix: bool) -> None:
         """The articulation's implicit step from the current kinematics (the previous substep's, or the
@@ -634,12 +667,15 @@ class RobotInWorld:
 
     def clamp_counts(self) -> dict[str, np.ndarray]:
         """Every counted clamp of the last control step, per env, (num_envs,) int each: the coupler's
-        (joints pushed onto a stop), the drives' (joint-substeps at a velocity limit), the contacts'
-        (depenetration caps, friction-cone clamps) and the world's (particle speed caps, PBF correction
-        caps, dropped neighbours)."""
+        (joints pushed onto a stop, joints the contacts' move left past a velocity limit), the drives'
+        (joint-substeps at a velocity limit), the contacts' (depenetration caps, particles meeting more
+        spheres than their slots, friction-cone clamps) and the world's (particle speed caps, PBF
+        correction caps, the mug's static push-out caps, dropped neighbours)."""
         return {"joint_limit_clamps": self.limit_clamp_count(),
                 "joint_velocity_clamps": self.dyn.velocity_clamp_count(),
+                "impulse_velocity_clamps": self.impulse_velocity_clamps.to_numpy(),
                 "depenetration_caps": self.contacts.depenetration_cap_count(),
+                "particle_sphere_overflow": self.contacts.particle_sphere_overflow_count(),
                 "friction_cone_clamps": self.contacts.friction_cap_count(), **self.world.clamp_counts()}
 
     def touch(self) -> dict[str, np.ndarray]:

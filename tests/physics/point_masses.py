@@ -51,6 +51,8 @@ class PointMasses:
     def step(self) -> None:
         """One control period: the world's and the contacts' stages, the masses moved between them (W constant)."""
         world, contacts = self.world, self.contacts
+        # the fastest these masses can push the mug at (the world's health bound on it): their speed now
+        world.push_speed.fill(float(np.linalg.norm(self.velocity(), axis=-1).max()))
         world.begin_step()
         contacts.begin_step()
         for k in range(world.cfg.substeps):

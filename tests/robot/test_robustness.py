@@ -55,8 +55,10 @@ def _assert_kept_factors_are_current(robot):
     ref = implicit_system(M, robot.a_explicit.to_numpy(), h, robot.a_locked.to_numpy(), STOP_LOCK)
     assert valid.any()
     assert factor_error(robot.a_full.to_numpy()[valid], ref[valid]) < 1e-12
-    # the factors were kept (a stop met within the iterations factors the contacts' system once more)
-    assert np.all(robot.factorisation_count() - robot.stop_lock_count() < 2 * robot.world.cfg.substeps)
+    # each system is factored at most once a substep (kept unless an effort limit starts or stops
+    # binding; a stop met within the iterations factors the contacts' system once more)
+    fresh = robot.factorisation_count() - robot.stop_lock_count()
+    assert np.all(fresh <= 2 * robot.world.cfg.substeps), fresh
 
 
 def test_sphere_depths_measure_overlap_exactly():
