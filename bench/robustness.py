@@ -1,6 +1,13 @@
-"""Robustness of the full scene under uniformly random joint targets.
+"""Robustness of the full scene under uniformly random joint targets, or of the task under the scripted
+expert's pour with heavy action noise (the soak: nothing a policy could do should blow an env up).
 
     python bench/robustness.py --num-envs 64 --steps 2000 --seed 5 [--liquid proxy] [--json OUT]
+    python bench/robustness.py --drive expert --action-noise 0.5 --num-envs 64 --steps 3000
+
+With `--drive expert` the task env (autoreset, 14 s episodes) steps the expert's joint-mode actions
+plus Gaussian noise of std `--action-noise` (action units, clipped to [-1, 1]); blown_up_envs then
+counts the steps that flagged an env (each is truncated and reset). Both report the mug's peak speed
+[m/s] and spin [rad/s] over every env and step (peak_mug_speed, peak_mug_spin).
 
 Every `--check-every` control steps: NaN in the joint state, envs flagged as blown up, and the
 deepest robot sphere in the floor and in the mug's solid (exact distances, dexpour_ti.robot.stress).
@@ -41,8 +48,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=cli.positive_int, default=2000, help="control steps (1/60 s each)")
     parser.add_argument("--particles", type=cli.positive_int, default=32)
     parser.add_argument("--check-every", type=cli.positive_int, default=1)
+    parser.add_argument("--drive", choices=("random", "expert"), default="random",
+                        help="random joint targets (the full scene), or the scripted expert through the task env")
+    parser.add_argument("--action-noise", type=cli.nonnegative_float, default=0.5,
+                        help="--drive expert: std of the Gaussian noise on the expert's actions")
     args = cli.parse(parser, argv)
     backend.init_backend(args.backend)
+    if args.drive == "expert":
+        expert_soak(args)
+        return
     from dexpour_ti.robot.stress import random_target_scene, sphere_depths
 
     sc = random_target_scene(args.num_envs, args.liquid, args.particles, seed=args.seed)
@@ -51,9 +65,15 @@ def main(argv: list[str] | None = None) -> None:
     over = np.zeros(args.num_envs, bool)
     nan = False
     stop_locks = 0
+    peak_speed = peak_spin = 0.0
     t0 = time.perf_counter()
     for k in tqdm(range(args.steps), desc="random targets", unit="step", mininterval=5.0):
         sc.advance(k)
+        v, w = sc.world.mug_velocity()
+        ok = ~sc.world.blown_up_envs().astype(bool)  # (a flagged env's last velocities are frozen)
+        if ok.any():
+            peak_speed = max(peak_speed, float(np.linalg.norm(v[ok], axis=1).max()))
+            peak_spin = max(peak_spin, float(np.linalg.norm(w[ok], axis=1).max()))
         for name, count in sc.robot.clamp_counts().items():
             clamps[name] = clamps.get(name, 0) + int(count.sum())
         stop_locks += int(sc.robot.stop_lock_count().sum())
@@ -78,8 +98,49 @@ def main(argv: list[str] | None = None) -> None:
         "worst_mug_mm": round(worst_mug * 1e3, 3), "envs_over_2mm": int(over.sum()), "nan": bool(nan),
         "blown_up_envs": int(sc.world.blown_up_envs().sum()), "left_world_envs": int(left.sum()), "wall_seconds": round(wall, 1),
         "env_steps_per_s": round(args.num_envs * args.steps / wall, 1),
+        "peak_mug_speed": round(peak_speed, 3), "peak_mug_spin": round(peak_spin, 2),
         "stop_locks": stop_locks, **clamps,
     }, args.json)
+
+
+def expert_soak(args) -> None:
+    """The scripted expert's pour with Gaussian action noise through the task env, `args.steps` steps of
+    `args.num_envs` envs (autoreset): flagged steps, NaN, the mug's peak speed and spin, every clamp."""
+    from dexpour_ti.physics.config import Liquid
+    from dexpour_ti.task.clamps import CLAMP_COUNTS
+    from dexpour_ti.task.config import TaskConfig
+    from dexpour_ti.task.env import DexPourVecEnv
+    from dexpour_ti.task.expert import ScriptedExpert
+
+    env = DexPourVecEnv(TaskConfig(num_envs=args.num_envs, liquid=Liquid[args.liquid.upper()], fill_range=(0.3, 0.7),
+                                   num_spheres=min(args.particles, 32), curriculum=None, seed=args.seed))
+    expert = ScriptedExpert(env)
+    rng = np.random.default_rng(args.seed)
+    env.reset(seed=args.seed)
+    clamps = {k: 0 for k in CLAMP_COUNTS}
+    blown = episodes = 0
+    nan = False
+    peak_speed = peak_spin = 0.0
+    t0 = time.perf_counter()
+    for _ in tqdm(range(args.steps), desc="expert + noise", unit="step", mininterval=5.0):
+        a = np.clip(expert.act() + args.action_noise * rng.standard_normal((env.num_envs, env.action_dim)), -1, 1)
+        obs, _, term, trunc, info = env.step(a)
+        nan |= not np.isfinite(obs).all()
+        blown += int(info["blown_up"].sum())
+        episodes += int((term | trunc).sum())
+        for k in CLAMP_COUNTS:
+            clamps[k] += int(info[k].sum())
+        st = env.last_state()
+        ok = ~info["blown_up"]
+        if ok.any():
+            peak_speed = max(peak_speed, float(np.linalg.norm(st.mug_vel[ok], axis=1).max()))
+            peak_spin = max(peak_spin, float(np.linalg.norm(st.mug_omega[ok], axis=1).max()))
+    wall = time.perf_counter() - t0
+    emit({"drive": "expert", "action_noise": args.action_noise, "num_envs": args.num_envs, "steps": args.steps,
+          "seed": args.seed, "liquid": args.liquid, "episodes_ended": episodes, "nan": bool(nan),
+          "blown_up_envs": blown, "wall_seconds": round(wall, 1),
+          "env_steps_per_s": round(args.num_envs * args.steps / wall, 1), "peak_mug_speed": round(peak_speed, 3),
+          "peak_mug_spin": round(peak_spin, 2), **clamps}, args.json)
 
 
 if __name__ == "__main__":

@@ -63,21 +63,58 @@ def worker(name: str, num_envs: int, iterations: int, backend: str, device: str 
     t0 = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
     warm = time.perf_counter() - t0
+    spent = _time_parts(env, model)
     if barrier is not None:
         (barrier / f"ready_{os.getpid()}").touch()
         while len(list(barrier.glob("ready_*"))) < barrier_count:
             time.sleep(0.05)
     times = []
+    cpu0 = time.process_time()
     for _ in range(iterations):
         t0 = time.perf_counter()
         model.learn(steps, reset_num_timesteps=False)
         times.append(time.perf_counter() - t0)
+    cores = (time.process_time() - cpu0) / sum(times)
+    total = sum(times)
+    parts = {k: v / total for k, v in spent.items()}
+    parts["other"] = 1.0 - sum(parts.values())  # SB3's rollout bookkeeping, the adapter, VecNormalize
     particles = int(env.world.num_active_particles().max())
     return {"config": name, "action_mode": action_mode, "liquid": c["liquid"], "particles_per_env": particles,
             "particle_spacing_m": kw.get("particle_spacing"), "num_envs": num_envs,
             "torch_device": device, "samples_per_iteration": steps, "warmup_s": warm, "iteration_s": times,
             "mean_iteration_s": sum(times) / len(times), "samples_per_s": steps * len(times) / sum(times),
+            "cores_busy": round(cores, 2), "time_fractions": {k: round(v, 4) for k, v in parts.items()},
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
+def _time_parts(env, model) -> dict[str, float]:
+    """Wrap the parts of a training step to add their wall time [s] to the returned dict (cleared now):
+    physics (the robot scene's step), action (mapping actions to joint targets: the palm IK), readout
+    (state read back from the device, the observation), reward, policy (inference in the rollout) and
+    update (the PPO epochs)."""
+    from dexpour_ti.task import rewards
+
+    spent = {k: 0.0 for k in ("physics", "action", "readout", "reward", "policy", "update")}
+
+    def timed(obj, name: str, part: str) -> None:
+        fn = getattr(obj, name)
+
+        def wrapper(*a, **kw):
+            t = time.perf_counter()
+            try:
+                return fn(*a, **kw)
+            finally:
+                spent[part] += time.perf_counter() - t
+        setattr(obj, name, wrapper)
+
+    timed(env.robot, "step", "physics")
+    timed(env, "_apply_action", "action")
+    timed(env, "_reward_state", "readout")
+    timed(env, "_observe", "readout")
+    timed(model.policy, "forward", "policy")
+    timed(model, "train", "update")
+    timed(rewards, "compute", "reward")  # (the env calls it through the module)
+    return spent
 
 
 def worker_result(returncode: int, stdout: str, stderr: str) -> dict:
@@ -109,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--configs", default=",".join(CONFIGS), help="comma-separated, of " + ", ".join(CONFIGS))
     ap.add_argument("--device", default="auto", choices=DEVICES, help="where torch runs")
     ap.add_argument("--md", type=Path, default=None, help="also write the markdown table here")
+    ap.add_argument("--action-mode", default="joint", choices=("joint", "palm", "synergy"),
+                    help="the task's action mode (synergy: 6 palm deltas + a grip, solved by the palm IK)")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     a = cli.parse(ap, argv)
     names = a.configs.split(",")
@@ -117,13 +156,15 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown configuration(s) {unknown}; choose from {sorted(CONFIGS)}")
     device = device_or_usage_error(ap, a.device)
     if a.worker:
-        print("RESULT " + json.dumps(worker(a.worker, a.num_envs, a.iterations, a.backend, device)), flush=True)
+        print("RESULT " + json.dumps(worker(a.worker, a.num_envs, a.iterations, a.backend, device,
+                                            action_mode=a.action_mode)), flush=True)
         return 0
     rows = []
     for name in names:
         print(f"[train_cost] {name} at {a.num_envs} envs ...", file=sys.stderr, flush=True)
         proc = subprocess.run([sys.executable, __file__, "--worker", name, "--num-envs", str(a.num_envs),
-                               "--iterations", str(a.iterations), "--backend", a.backend, "--device", device],
+                               "--iterations", str(a.iterations), "--backend", a.backend, "--device", device,
+                               "--action-mode", a.action_mode],
                               capture_output=True, text=True, check=False)
         try:
             rows.append(worker_result(proc.returncode, proc.stdout, proc.stderr))

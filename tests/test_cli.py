@@ -78,6 +78,9 @@ def test_help_names_the_shared_flags_and_every_default(script, capsys):
 
 @pytest.mark.parametrize("script,argv", [("bench/physics.py", ["--num-envs", "0"]),
                                          ("bench/robustness.py", ["--steps", "-3"]),
+                                         ("bench/robustness.py", ["--action-noise", "-1"]),
+                                         ("train/ppo.py", ["--fill-range", "0.6,0.4"]),
+                                         ("bench/train_cost.py", ["--action-mode", "wrist"]),
                                          ("train/eval.py", ["--fills", "0.3,1.5"]),
                                          ("train/ppo.py", ["--fill", "0"]),
                                          ("bench/train_cost.py", ["--configs", "proxy_32,bogus"]),

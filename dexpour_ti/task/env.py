@@ -5,7 +5,8 @@ Observation layout: `OBS_LAYOUT` (docs/task.md lists every index). Actions: "joi
 in [-1, 1], each the change of that joint's position target this step in units of its scale (arm
 0.05 rad, hand 0.1 rad by default; targets accumulate from the previous target, clipped to the
 limits); "palm" mode, 6 palm pose deltas (translation, rotation vector, world frame) solved to arm
-targets by Pinocchio IK, plus the 16 finger deltas.
+targets by damped-least-squares IK on the device (robot/palm_ik.py, Pinocchio's checked), plus the 16
+finger deltas.
 """
 
 from __future__ import annotations
@@ -14,13 +15,13 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pinocchio as pin
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from dexpour_ti.backend import ensure_backend
 from dexpour_ti.physics import scene
 from dexpour_ti.physics.config import Liquid, MugGeometry
-from dexpour_ti.robot import constants, ik
+from dexpour_ti.robot import constants
+from dexpour_ti.robot.palm_ik import BatchedPalmIK, rotation_matrices
 from dexpour_ti.robot.pour_scene import build_scene, liquid_points
 from dexpour_ti.robot.scripted_grasp import hand_synergy
 from dexpour_ti.task import metrics, rewards
@@ -131,7 +132,10 @@ class DexPourVecEnv(VectorEnv):
         self.particle_count = np.zeros(B, np.int64)
         self.fill = np.full(B, cfg.fill)  # each env's fill in its current episode
         self.tracker = metrics.EpisodeTracker(B, list(TERM_NAMES))
-        self._palm_targets: list[pin.SE3 | None] = [None] * B
+        # palm and synergy modes: each env's palm target pose (world), unset until its first action
+        self.palm_ik = BatchedPalmIK(self.model, B) if cfg.action_mode != "joint" else None
+        self._palm_pos, self._palm_rot = np.zeros((B, 3)), np.tile(np.eye(3), (B, 1, 1))
+        self._palm_set = np.zeros(B, bool)
         self.grip = np.zeros(B)  # synergy mode: the grip coordinate, 0 open .. 1 closed
         self.palm_reanchors = np.zeros(B, np.int64)  # over the episode: palm targets out of reach (see below)
         self._last = None
@@ -223,8 +227,7 @@ class DexPourVecEnv(VectorEnv):
             v[env_ids] = 0
         self.mug_vel_prev[env_ids] = 0.0
         self.tracker.reset(env_ids)
-        for i in env_ids:
-            self._palm_targets[i] = None
+        self._palm_set[env_ids] = False
         self.grip[env_ids] = 0.0
         self.palm_reanchors[env_ids] = 0
 
@@ -265,21 +268,26 @@ class DexPourVecEnv(VectorEnv):
 
     def _move_palm_targets(self, a: np.ndarray) -> None:
         """Palm and synergy modes: move each env's palm target pose by a (B, 6) (translation, rotation
-        vector, in units of palm_action_scale) and solve the arm's targets by IK. A target the arm cannot
-        reach (IK error above PALM_REACH_TOL) is replaced by the pose it reached, so that it does not run
-        away outside the workspace; counted in `palm_reanchors`."""
+        vector, in units of palm_action_scale) and solve the arm's targets by IK, every env at once on the
+        device (`robot.palm_ik`, Pinocchio's `ik.solve_pose` batched). A target the arm cannot reach (IK
+        error above PALM_REACH_TOL) is replaced by the pose it reached, so that it does not run away
+        outside the workspace; counted in `palm_reanchors`."""
         dp_max, dr_max = self.cfg.palm_action_scale
-        for i in range(self.num_envs):
-            if self._palm_targets[i] is None:
-                self._palm_targets[i] = ik.frame_pose(self.targets[i])
-            T = self._palm_targets[i]
-            T = pin.SE3(pin.exp3(a[i, 3:6] * dr_max) @ T.rotation, T.translation + a[i, :3] * dp_max)
-            sol, err = ik.solve_pose(self.targets[i], T, iters=PALM_IK_ITERS, tol=1e-4)
-            self.targets[i, : constants.NUM_ARM_DOF] = sol[: constants.NUM_ARM_DOF]
-            if err > PALM_REACH_TOL:
-                T = ik.frame_pose(sol)
-                self.palm_reanchors[i] += 1
-            self._palm_targets[i] = T
+        unset = ~self._palm_set
+        if unset.any():  # a fresh episode: the target starts at the palm pose of the joint targets
+            pos, rot = self.palm_ik.palm_pose(self.targets)
+            self._palm_pos[unset], self._palm_rot[unset] = pos[unset], rot[unset]
+            self._palm_set[:] = True
+        rot = rotation_matrices(a[:, 3:6] * dr_max) @ self._palm_rot
+        pos = self._palm_pos + a[:, :3] * dp_max
+        sol, err = self.palm_ik.solve(self.targets, pos, rot, iters=PALM_IK_ITERS, tol=1e-4)
+        self.targets[:, : constants.NUM_ARM_DOF] = sol[:, : constants.NUM_ARM_DOF]
+        far = err > PALM_REACH_TOL
+        if far.any():
+            reached_pos, reached_rot = self.palm_ik.palm_pose()
+            pos[far], rot[far] = reached_pos[far], reached_rot[far]
+            self.palm_reanchors[far] += 1
+        self._palm_pos, self._palm_rot = pos, rot
 
     def step(self, actions):
         a = self._check_action(actions)

@@ -306,8 +306,8 @@ def test_synergy_mode_can_grasp_and_lift_the_mug():
     for k in range(270):  # 4.5 s: grasp, lift over [3.2, 4.5]
         t = (k + 1) * e.ctrl_dt
         a = np.zeros((1, 7))
-        if e._palm_targets[0] is not None:
-            a[0, :3] = np.clip((plan.palm_target(t) - e._palm_targets[0].translation) / dp, -1.0, 1.0)
+        if e._palm_set[0]:
+            a[0, :3] = np.clip((plan.palm_target(t) - e._palm_pos[0]) / dp, -1.0, 1.0)
         grip = 0.5 * np.clip((t - 1.0) / 0.5, 0.0, 1.0) + 0.5 * np.clip((t - 2.0) / 0.7, 0.0, 1.0)
         a[0, 6] = 2.0 * grip - 1.0
         info = e.step(a)[4]
@@ -321,7 +321,7 @@ def test_synergy_mode_can_grasp_and_lift_the_mug():
         e.step(up)
     reached = ik.frame_pose(e.targets[0]).translation
     assert e.palm_reanchors[0] > 0
-    assert np.linalg.norm(e._palm_targets[0].translation - reached) < 0.02
+    assert np.linalg.norm(e._palm_pos[0] - reached) < 0.02
 
 
 def _host_reads_of_a_step(env, action) -> list[tuple[int, ...]]:
