@@ -592,11 +592,11 @@ class RobotInWorld:
         at its velocity limit, in the current pose, max_s sum_j vmax_j (|a_j x (c_s - o_j)| + r_s) (the
         triangle inequality over the joints' contributions): the most the robot can push the mug at."""
         for i_env in range(self.num_envs):
-            best = 0.0
+            best = ti.cast(0.0, ti.f64)
             for i_s in range(self.num_spheres):
                 c = self.contacts.rs_pos[i_env, i_s]
                 r = self.contacts.rs_radius[i_env, i_s]
-                v = 0.0
+                v = ti.cast(0.0, ti.f64)
                 for j in range(self.dyn.dof):
                     if self.sphere_dofs[i_s, j] == 1:
                         v += self.dyn.vel_limit[j] * (self._func_jacobian_column(i_env, j, c).norm() + r)
