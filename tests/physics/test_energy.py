@@ -94,3 +94,20 @@ def test_a_free_spinning_mug_keeps_its_energy_and_angular_momentum(spin, energy_
         de, dl = max(de, abs(e / e0 - 1.0)), max(dl, np.linalg.norm(angular - l0) / np.linalg.norm(l0))
     print(f"{spin} rad/s: energy within {de:.2e}, angular momentum within {dl:.2e}")
     assert de < energy_tol and dl < momentum_tol
+
+
+def test_the_health_check_flags_a_mug_faster_than_a_push_and_a_fall_allow():
+    """Checked every substep against energy: a free mug with nothing to push it (push_speed 0) may move
+    at most 1.5 sqrt(max_depenetration_speed^2 + 2 g (reach_height - z)); one thrown faster is flagged
+    at the end of that step, one just slower is not; a pusher's speed raises the bound."""
+    cfg = WorldConfig(num_envs=3, max_particles=0, liquid=Liquid.PROXY, mug=MugGeometry())
+    world = World(cfg)
+    z = 1.0
+    world.set_mug_pose(None, np.array([[0.0, 0.0, z]] * 3))
+    com = z + world.mug_com_height
+    bound = cfg.health_margin * np.sqrt(cfg.max_depenetration_speed ** 2 + 2 * G * (cfg.reach_height - com))
+    world.set_mug_pose(None, np.array([[0.0, 0.0, z]] * 3),
+                       velocity=np.array([[0.9 * bound, 0, 0], [1.1 * bound, 0, 0], [1.1 * bound, 0, 0]]))
+    world.push_speed.from_numpy(np.array([0.0, 0.0, 2.0 * bound], np.float32))
+    world.step()
+    assert world.blown_up_envs().tolist() == [False, True, False]
