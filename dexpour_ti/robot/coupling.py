@@ -575,6 +575,8 @@ class RobotInWorld:
         self.impulse_velocity_clamps.fill(0)
         self.stop_locks.fill(0)
         self.dyn.velocity_clamped.fill(0)
+        self.dyn.stop_clamped.fill(0)
+        self.dyn.effort_saturated.fill(0)
         self.dyn.factorisations.fill(0)
         self.tau_contact.fill(0)
         self.tau_drive.fill(0)
@@ -668,11 +670,13 @@ class RobotInWorld:
     def clamp_counts(self) -> dict[str, np.ndarray]:
         """Every counted clamp of the last control step, per env, (num_envs,) int each: the coupler's
         (joints pushed onto a stop, joints the contacts' move left past a velocity limit), the drives'
-        (joint-substeps at a velocity limit), the contacts' (depenetration caps, particles meeting more
+        (joint-substeps at a velocity limit, carried past a stop and held there, at the effort limit), the contacts' (depenetration caps, particles meeting more
         spheres than their slots, friction-cone clamps) and the world's (particle speed caps, PBF
         correction caps, the mug's static push-out caps, dropped neighbours)."""
         return {"joint_limit_clamps": self.limit_clamp_count(),
                 "joint_velocity_clamps": self.dyn.velocity_clamp_count(),
+                "drive_stop_clamps": self.dyn.stop_clamp_count(),
+                "effort_saturations": self.dyn.effort_saturation_count(),
                 "impulse_velocity_clamps": self.impulse_velocity_clamps.to_numpy(),
                 "depenetration_caps": self.contacts.depenetration_cap_count(),
                 "particle_sphere_overflow": self.contacts.particle_sphere_overflow_count(),

@@ -56,7 +56,7 @@ def cholesky_solve(A: ti.template(), i_env, b: ti.template(), x: ti.template(), 
 class ArticulationDynamics:
     """M(q), b(q, qd) and PD-driven forward dynamics of `num_envs` robots (fields [num_envs, ...], f64)."""
 
-    STATE = ("q", "qd", "target", "tau_ff", "applied", "velocity_clamped")
+    STATE = ("q", "qd", "target", "tau_ff", "applied", "velocity_clamped", "stop_clamped", "effort_saturated")
     """Carried from one control step to the next (physics/state.py); the fields without an env axis
     are the model, the rest is recomputed within a step."""
     PARAMS = ()
@@ -106,6 +106,8 @@ class ArticulationDynamics:
         self.tau_ff = ti.field(f64, shape=(B, D))  # feed-forward / external joint torques [N m]
         self.applied = ti.field(f64, shape=(B, D))  # drive torque actually applied at the last step
         self.velocity_clamped = ti.field(ti.i32, shape=B)  # joint-steps held at a velocity limit, until cleared
+        self.stop_clamped = ti.field(ti.i32, shape=B)  # joint-steps the step put past a stop, held at it
+        self.effort_saturated = ti.field(ti.i32, shape=B)  # joint-steps whose drive met its effort limit
         self.factor_explicit = ti.field(ti.i32, shape=B)  # the explicit drives (bits) of A's current factor
         self.factorisations = ti.field(ti.i32, shape=B)  # factors of A computed, until cleared
         self.omega = ti.Vector.field(3, f64, shape=(B, L))
@@ -252,6 +254,7 @@ class ArticulationDynamics:
                 if ti.abs(pd) > lim:
                     pd = ti.min(ti.max(pd, -lim), lim)
                     explicit |= 1 << i
+                    self.effort_saturated[i_env] += 1
                 self.applied[i_env, i] = pd
                 tau += pd
             else:
@@ -287,9 +290,11 @@ class ArticulationDynamics:
                 if q < self.lower[i]:
                     q = self.lower[i]
                     v = ti.max(v, 0.0)
+                    self.stop_clamped[i_env] += 1
                 elif q > self.upper[i]:
                     q = self.upper[i]
                     v = ti.min(v, 0.0)
+                    self.stop_clamped[i_env] += 1
             self.qd[i_env, i] = v
             self.q[i_env, i] = q
 
@@ -314,6 +319,16 @@ class ArticulationDynamics:
         """Per env: joint-steps whose velocity the limits held (VELOCITY_LIMIT) since the count was last
         cleared (the coupler clears it every control step), (num_envs,) int."""
         return self.velocity_clamped.to_numpy()
+
+    def stop_clamp_count(self) -> np.ndarray:
+        """Per env: joint-steps the drive step would have carried past a joint's stop, held there (its
+        velocity into the stop removed), since the count was last cleared, (num_envs,) int."""
+        return self.stop_clamped.to_numpy()
+
+    def effort_saturation_count(self) -> np.ndarray:
+        """Per env: joint-steps whose PD drive asked for more than its effort limit and got the limit,
+        since the count was last cleared, (num_envs,) int."""
+        return self.effort_saturated.to_numpy()
 
     def mass_matrix(self) -> np.ndarray:
         """M(q) at the current state, without armature, (num_envs, 23, 23)."""

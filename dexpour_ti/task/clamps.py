@@ -1,11 +1,15 @@
 """The names under which the env reports every counted clamp (no imports: the trainer's columns read them)."""
 
-CLAMP_COUNTS = ("joint_limit_clamps", "joint_velocity_clamps", "impulse_velocity_clamps", "depenetration_caps",
+CLAMP_COUNTS = ("joint_limit_clamps", "joint_velocity_clamps", "drive_stop_clamps", "effort_saturations",
+                "impulse_velocity_clamps", "depenetration_caps",
                 "mug_depenetration_caps", "particle_sphere_overflow", "friction_cone_clamps",
                 "speed_capped_particles", "pbf_capped_corrections", "neighbour_overflow", "room_wall_particles")
 """Per env and step in `info`, summed over the episode in `final_info`: every clamp or limit that could
 hide a failure, counted (RobotInWorld.limit_clamp_count: a contact pushed a joint onto its stop;
 ArticulationDynamics.velocity_clamp_count: a joint's velocity held at its limit by the drive step;
+ArticulationDynamics.stop_clamp_count: a joint the drive step carried past its stop, held there;
+ArticulationDynamics.effort_saturation_count: a drive at its effort limit (a motor at its torque limit:
+physical, but a grip or a lift that saturates shows here);
 RobotInWorld.impulse_velocity_clamp_count: by the contacts' move of the joints;
 SphereContacts.depenetration_cap_count: an overlap deeper than a substep may resolve;
 World's mug_depenetration_caps: the mug's overlap with a static shape, likewise;
