@@ -119,6 +119,7 @@ class World:
         self.overflowed = ti.field(ti.i32, shape=B)  # neighbours the full lists dropped, summed over substeps
         self.at_room_wall = ti.field(ti.i32, shape=B)  # particles against the room's walls at the step's end
         self.mug_depen_capped = ti.field(ti.i32, shape=B)  # mug-static point-iterations at the push-out cap
+        self.mug_friction_capped = ti.field(ti.i32, shape=B)  # mug-static patch-iterations at the Coulomb cone
         # the fastest anything in the env can push the mug at [m/s] and turn it at [rad/s] (set by the
         # body that pushes it, each step: the robot's hand at its joints' velocity limits; 0 without)
         # a substep's health check failed (a particle past max_speed, the mug past its bounds): blown_up
@@ -243,6 +244,7 @@ class World:
         self.overflowed[i_env] = 0
         self.at_room_wall[i_env] = 0
         self.mug_depen_capped[i_env] = 0
+        self.mug_friction_capped[i_env] = 0
         if ti.static(self.fluid_mode):
             self.pbf.capped[i_env] = 0
         self.mug_static_imp[i_env] = ti.Vector.zero(float, 3)
@@ -508,7 +510,10 @@ class World:
                         tdir = dpt / t
                         arm = c - self.mug_com[i_env]
                         need = t / self.mug_w(i_env, arm, tdir, inv_i)  # impulse that cancels the slip
-                        mag = need if need <= mu_s * lam else ti.min(mu_k * lam, need)
+                        mag = need
+                        if need > mu_s * lam:  # it slides: kinetic friction at most (counted)
+                            mag = ti.min(mu_k * lam, need)
+                            self.mug_friction_capped[i_env] += 1
                         imp = -mag * tdir
                         self._apply_mug_impulse(i_env, imp, arm.cross(imp), inv_i)
                         self.mug_static_imp[i_env] += imp
@@ -987,9 +992,10 @@ class World:
         """Per env, over the last control step, (num_envs,) int each: particle-substeps whose speed was
         capped at `speed_cap` (the no-tunnelling bound), PBF corrections capped at a quarter spacing
         (0 with proxies), mug-static contact point-iterations whose push-out met
-        max_depenetration_speed, neighbours dropped by full lists, and particles against the room's
+        max_depenetration_speed, mug-static friction patches that met the Coulomb cone (the mug slid), neighbours dropped by full lists, and particles against the room's
         walls at the step's end (spilled liquid that slid to the edge of the world)."""
         pbf = self.pbf.capped.to_numpy() if self.fluid_mode else np.zeros(self.num_envs, np.int32)
         return {"speed_capped_particles": self.speed_capped.to_numpy(), "pbf_capped_corrections": pbf,
                 "mug_depenetration_caps": self.mug_depen_capped.to_numpy(),
+                "mug_friction_cone_clamps": self.mug_friction_capped.to_numpy(),
                 "neighbour_overflow": self.overflowed.to_numpy(), "room_wall_particles": self.at_room_wall.to_numpy()}

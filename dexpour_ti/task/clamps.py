@@ -2,7 +2,7 @@
 
 CLAMP_COUNTS = ("joint_limit_clamps", "joint_velocity_clamps", "drive_stop_clamps", "effort_saturations",
                 "impulse_velocity_clamps", "depenetration_caps",
-                "mug_depenetration_caps", "particle_sphere_overflow", "friction_cone_clamps",
+                "mug_depenetration_caps", "mug_friction_cone_clamps", "particle_sphere_overflow", "friction_cone_clamps",
                 "speed_capped_particles", "pbf_capped_corrections", "neighbour_overflow", "room_wall_particles")
 """Per env and step in `info`, summed over the episode in `final_info`: every clamp or limit that could
 hide a failure, counted (RobotInWorld.limit_clamp_count: a contact pushed a joint onto its stop;
@@ -13,6 +13,7 @@ physical, but a grip or a lift that saturates shows here);
 RobotInWorld.impulse_velocity_clamp_count: by the contacts' move of the joints;
 SphereContacts.depenetration_cap_count: an overlap deeper than a substep may resolve;
 World's mug_depenetration_caps: the mug's overlap with a static shape, likewise;
+World's mug_friction_cone_clamps: the mug sliding on a static shape (its friction at the cone);
 SphereContacts.particle_sphere_overflow_count: a particle overlapping more spheres than it records
 reactions for (the rest left to the next iteration);
 SphereContacts.friction_cap_count: a robot-mug contact slid; World.clamp_counts: particle speeds at

@@ -71,12 +71,15 @@ def run():
     e0 = _energy(world)
     p0, q0 = world.mug_pose()
     traj, spheres, energies = [], [], []
-    for _ in range(300):  # 5 s
+    slid = np.zeros(8, np.int64)  # the mugs' static friction at the cone over the first second
+    for k in range(300):  # 5 s
         world.step()
+        if k < 60:
+            slid += world.clamp_counts()["mug_friction_cone_clamps"]
         traj.append(world.mug_pose()[0])
         spheres.append(world.particle_positions()[:, :5].copy())
         energies.append(_energy(world))
-    return {"world": world, "traj": np.array(traj), "spheres": np.array(spheres), "e0": e0,
+    return {"world": world, "traj": np.array(traj), "spheres": np.array(spheres), "e0": e0, "slid": slid,
             "energy": np.array(energies), "p0": p0, "q0": q0}
 
 
@@ -114,6 +117,7 @@ def test_mug_sticks_below_the_friction_angle(run):
     drift = np.linalg.norm(run["traj"][:120, 3] - run["p0"][3], axis=1).max()  # 2 s
     print(f"mug on 10 deg incline: drift over 2 s {drift * 1e3:.3f} mm")
     assert drift < 1e-3
+    assert run["slid"][3] == 0  # its friction never met the cone
 
 
 def test_mug_slides_above_the_friction_angle_with_coulomb_acceleration(run):
@@ -125,6 +129,7 @@ def test_mug_slides_above_the_friction_angle_with_coulomb_acceleration(run):
     expected = G * (np.sin(th) - MU_K * np.cos(th))
     print(f"sliding acceleration {a:.3f} m/s^2, analytic {expected:.3f}")
     assert abs(a - expected) < 0.1 * expected
+    assert run["slid"][4] > 0  # at the cone: counted
 
 
 def test_env_leaving_the_world_is_flagged_and_frozen(run):
