@@ -42,6 +42,14 @@ from dexpour_ti import backend, cli  # noqa: E402
 LIMIT_M = 0.002
 
 
+def _peaks(peak: tuple[float, float], v: np.ndarray, w: np.ndarray, ok: np.ndarray) -> tuple[float, float]:
+    """(speed, spin) peaks updated with the envs `ok` (not flagged: a flagged env's velocities are frozen)."""
+    if not ok.any():
+        return peak
+    return (max(peak[0], float(np.linalg.norm(v[ok], axis=1).max())),
+            max(peak[1], float(np.linalg.norm(w[ok], axis=1).max())))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = cli.parser(__doc__, liquid="proxy", seed=5, json=True)
     parser.add_argument("--num-envs", type=cli.positive_int, default=64)
@@ -65,15 +73,11 @@ def main(argv: list[str] | None = None) -> None:
     over = np.zeros(args.num_envs, bool)
     nan = False
     stop_locks = 0
-    peak_speed = peak_spin = 0.0
+    peak = (0.0, 0.0)  # the mug's speed [m/s], spin [rad/s]
     t0 = time.perf_counter()
     for k in tqdm(range(args.steps), desc="random targets", unit="step", mininterval=5.0):
         sc.advance(k)
-        v, w = sc.world.mug_velocity()
-        ok = ~sc.world.blown_up_envs().astype(bool)  # (a flagged env's last velocities are frozen)
-        if ok.any():
-            peak_speed = max(peak_speed, float(np.linalg.norm(v[ok], axis=1).max()))
-            peak_spin = max(peak_spin, float(np.linalg.norm(w[ok], axis=1).max()))
+        peak = _peaks(peak, *sc.world.mug_velocity(), ~sc.world.blown_up_envs().astype(bool))
         for name, count in sc.robot.clamp_counts().items():
             clamps[name] = clamps.get(name, 0) + int(count.sum())
         stop_locks += int(sc.robot.stop_lock_count().sum())
@@ -98,7 +102,7 @@ def main(argv: list[str] | None = None) -> None:
         "worst_mug_mm": round(worst_mug * 1e3, 3), "envs_over_2mm": int(over.sum()), "nan": bool(nan),
         "blown_up_envs": int(sc.world.blown_up_envs().sum()), "left_world_envs": int(left.sum()), "wall_seconds": round(wall, 1),
         "env_steps_per_s": round(args.num_envs * args.steps / wall, 1),
-        "peak_mug_speed": round(peak_speed, 3), "peak_mug_spin": round(peak_spin, 2),
+        "peak_mug_speed": round(peak[0], 3), "peak_mug_spin": round(peak[1], 2),
         "stop_locks": stop_locks, **clamps,
     }, args.json)
 
@@ -120,7 +124,7 @@ def expert_soak(args) -> None:
     clamps = {k: 0 for k in CLAMP_COUNTS}
     blown = episodes = 0
     nan = False
-    peak_speed = peak_spin = 0.0
+    peak = (0.0, 0.0)  # the mug's speed [m/s], spin [rad/s]
     t0 = time.perf_counter()
     for _ in tqdm(range(args.steps), desc="expert + noise", unit="step", mininterval=5.0):
         a = np.clip(expert.act() + args.action_noise * rng.standard_normal((env.num_envs, env.action_dim)), -1, 1)
@@ -131,16 +135,13 @@ def expert_soak(args) -> None:
         for k in CLAMP_COUNTS:
             clamps[k] += int(info[k].sum())
         st = env.last_state()
-        ok = ~info["blown_up"]
-        if ok.any():
-            peak_speed = max(peak_speed, float(np.linalg.norm(st.mug_vel[ok], axis=1).max()))
-            peak_spin = max(peak_spin, float(np.linalg.norm(st.mug_omega[ok], axis=1).max()))
+        peak = _peaks(peak, st.mug_vel, st.mug_omega, ~info["blown_up"])
     wall = time.perf_counter() - t0
     emit({"drive": "expert", "action_noise": args.action_noise, "num_envs": args.num_envs, "steps": args.steps,
           "seed": args.seed, "liquid": args.liquid, "episodes_ended": episodes, "nan": bool(nan),
           "blown_up_envs": blown, "wall_seconds": round(wall, 1),
-          "env_steps_per_s": round(args.num_envs * args.steps / wall, 1), "peak_mug_speed": round(peak_speed, 3),
-          "peak_mug_spin": round(peak_spin, 2), **clamps}, args.json)
+          "env_steps_per_s": round(args.num_envs * args.steps / wall, 1), "peak_mug_speed": round(peak[0], 3),
+          "peak_mug_spin": round(peak[1], 2), **clamps}, args.json)
 
 
 if __name__ == "__main__":

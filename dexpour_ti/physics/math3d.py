@@ -49,8 +49,8 @@ def quat_from_rotation_vector(theta):
 def quat_integrate(q, omega, h):
     """q advanced by the world angular velocity omega [rad/s] over h [s]: exp(h omega) q, normalised.
     Exact for a constant omega, and the inverse of `quat_angular_velocity`: a first-order step
-    (q + h/2 [omega, 0] q, normalised) turns by 2 atan(h |omega| / 2) instead of h |omega|, and a free
-    mug spinning at 200 rad/s lost 99 % of its spin in a second."""
+    (q + h/2 [omega, 0] q, normalised) turns by 2 atan(h |omega| / 2) instead of h |omega|, which with
+    its inverse would take 99 % of a free mug's 200 rad/s spin in a second."""
     return quat_mul(quat_from_rotation_vector(h * omega), q).normalized()
 
 

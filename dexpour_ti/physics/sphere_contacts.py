@@ -562,8 +562,8 @@ class SphereContacts:
 
     def depenetration_cap_count(self) -> np.ndarray:
         """Per env: how often, over the last step, a sphere's overlap (with the mug or a static shape) was
-        deeper than max_depenetration_speed allowed to resolve in one iteration (contact-iterations; the
-        rest was left to the next), (num_envs,) int."""
+        deeper than what max_depenetration_speed left of the substep's separation (contact-iterations;
+        the rest was left to later substeps), (num_envs,) int."""
         return self.depen_capped.to_numpy()
 
     def sphere_impulses(self) -> np.ndarray:

@@ -71,8 +71,8 @@ class World:
         r_out_, h_ = self.mug_dims[1], self.mug_dims[2]
         # radius of the sphere about the mug's COM that holds the whole mug: the broad phases' bound
         self.mug_bound = math.hypot(r_out_, max(self.mug_com_height, h_ - self.mug_com_height))
-        # how far anything in a healthy env moves within a substep (faster is flagged as blown up),
-        # plus a contact's reach: what the once-per-substep broad phases add to their bounds
+        # how far a body may move within a substep (broad_phase_speed h) plus a contact's reach: what
+        # the once-per-substep broad phases add to their bounds
         self.broad_margin = cfg.broad_phase_speed * cfg.dt + 0.005
         self.mug_com = ti.Vector.field(3, float, shape=B)
         self.mug_com_prev = ti.Vector.field(3, float, shape=B)
@@ -120,11 +120,11 @@ class World:
         self.at_room_wall = ti.field(ti.i32, shape=B)  # particles against the room's walls at the step's end
         self.mug_depen_capped = ti.field(ti.i32, shape=B)  # mug-static point-iterations at the push-out cap
         self.mug_friction_capped = ti.field(ti.i32, shape=B)  # mug-static patch-iterations at the Coulomb cone
-        # the fastest anything in the env can push the mug at [m/s] and turn it at [rad/s] (set by the
-        # body that pushes it, each step: the robot's hand at its joints' velocity limits; 0 without)
         # a substep's health check failed (a particle past max_speed, the mug past its bounds): blown_up
         # at the step's end (within the step, particles read blown_up while others would write it)
         self.unhealthy = ti.field(ti.i32, shape=B)
+        # the fastest anything in the env can push the mug at [m/s] and turn it at [rad/s] (set by the
+        # body that pushes it, each step: the robot's hand at its joints' velocity limits; 0 without)
         self.push_speed = ti.field(float, shape=B)
         self.push_spin = ti.field(float, shape=B)
         # the liquid
@@ -992,8 +992,9 @@ class World:
         """Per env, over the last control step, (num_envs,) int each: particle-substeps whose speed was
         capped at `speed_cap` (the no-tunnelling bound), PBF corrections capped at a quarter spacing
         (0 with proxies), mug-static contact point-iterations whose push-out met
-        max_depenetration_speed, mug-static friction patches that met the Coulomb cone (the mug slid), neighbours dropped by full lists, and particles against the room's
-        walls at the step's end (spilled liquid that slid to the edge of the world)."""
+        max_depenetration_speed, mug-static friction patches that met the Coulomb cone (the mug slid),
+        neighbours dropped by full lists, and particles against the room's walls at the step's end
+        (spilled liquid that slid to the edge of the world)."""
         pbf = self.pbf.capped.to_numpy() if self.fluid_mode else np.zeros(self.num_envs, np.int32)
         return {"speed_capped_particles": self.speed_capped.to_numpy(), "pbf_capped_corrections": pbf,
                 "mug_depenetration_caps": self.mug_depen_capped.to_numpy(),

@@ -102,11 +102,9 @@ class RobotInWorld:
         tips = [int(np.flatnonzero(model.sphere_link == model.link_index(t))[0]) for t in constants.FINGERTIP_LINKS]
         self.tip_spheres = np.array(tips)
         self.contacts.rs_radius.from_numpy(np.broadcast_to(model.sphere_radius.astype(np.float32), (B, S)).copy())
-        # the world's health bound on the mug: how fast the spheres can push it and turn it
-        self.sphere_dofs = ti.field(ti.i32, shape=(S, D))  # 1: joint j moves sphere s
-        self.sphere_dofs.from_numpy(anc[model.sphere_link].astype(np.int32))
-        spin = float((anc[model.sphere_link] * constants.VELOCITY_LIMIT).sum(axis=1).max())
-        world.push_spin.fill(spin)  # [rad/s] the fastest a link turns: its joints' limits summed
+        # the world's health bound on the mug: how fast a link can turn (its joints' limits summed; the
+        # speed, per pose, `_kernel_push_speed`)
+        world.push_spin.fill(float((anc[model.sphere_link] * constants.VELOCITY_LIMIT).sum(axis=1).max()))
 
     # ------------------------------------------------------------------ kernels
     @ti.kernel
@@ -600,7 +598,7 @@ class RobotInWorld:
                 r = self.contacts.rs_radius[i_env, i_s]
                 v = ti.cast(0.0, ti.f64)
                 for j in range(self.dyn.dof):
-                    if self.sphere_dofs[i_s, j] == 1:
+                    if self.kin.ancestor[self.kin.sphere_link[i_s], j] == 1:  # joint j moves sphere i_s
                         v += self.dyn.vel_limit[j] * (self._func_jacobian_column(i_env, j, c).norm() + r)
                 best = ti.max(best, v)
             self.world.push_speed[i_env] = best
@@ -670,9 +668,9 @@ class RobotInWorld:
     def clamp_counts(self) -> dict[str, np.ndarray]:
         """Every counted clamp of the last control step, per env, (num_envs,) int each: the coupler's
         (joints pushed onto a stop, joints the contacts' move left past a velocity limit), the drives'
-        (joint-substeps at a velocity limit, carried past a stop and held there, at the effort limit), the contacts' (depenetration caps, particles meeting more
-        spheres than their slots, friction-cone clamps) and the world's (particle speed caps, PBF
-        correction caps, the mug's static push-out caps, dropped neighbours)."""
+        (joint-substeps at a velocity limit, carried past a stop and held there, at the effort limit),
+        the contacts' (depenetration caps, particles meeting more spheres than their slots,
+        friction-cone clamps) and the world's (World.clamp_counts)."""
         return {"joint_limit_clamps": self.limit_clamp_count(),
                 "joint_velocity_clamps": self.dyn.velocity_clamp_count(),
                 "drive_stop_clamps": self.dyn.stop_clamp_count(),

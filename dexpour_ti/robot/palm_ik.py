@@ -35,8 +35,9 @@ def log3(r):
     if theta > 1e-4 and theta < math.pi - 1e-3:
         out = v * (theta / ti.sin(theta))
     elif theta >= math.pi - 1e-3:
-        axis = ti.Vector([ti.sqrt(ti.max((r[0, 0] - c) / (1.0 - c), 0.0)), ti.sqrt(ti.max((r[1, 1] - c) / (1.0 - c), 0.0)),
-                          ti.sqrt(ti.max((r[2, 2] - c) / (1.0 - c), 0.0))])
+        inv = 1.0 / (1.0 - c)
+        axis = ti.Vector([ti.sqrt(ti.max((r[0, 0] - c) * inv, 0.0)), ti.sqrt(ti.max((r[1, 1] - c) * inv, 0.0)),
+                          ti.sqrt(ti.max((r[2, 2] - c) * inv, 0.0))])
         # signs: the largest component positive, the others from the symmetric part's off-diagonals
         k = 0
         if axis[1] > axis[k]:

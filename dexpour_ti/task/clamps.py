@@ -1,9 +1,8 @@
 """The names under which the env reports every counted clamp (no imports: the trainer's columns read them)."""
 
 CLAMP_COUNTS = ("joint_limit_clamps", "joint_velocity_clamps", "drive_stop_clamps", "effort_saturations",
-                "impulse_velocity_clamps", "depenetration_caps",
-                "mug_depenetration_caps", "mug_friction_cone_clamps", "particle_sphere_overflow", "friction_cone_clamps",
-                "speed_capped_particles", "pbf_capped_corrections", "neighbour_overflow", "room_wall_particles")
+                "impulse_velocity_clamps", "depenetration_caps", "mug_depenetration_caps", "mug_friction_cone_clamps",
+                "particle_sphere_overflow", "friction_cone_clamps", "speed_capped_particles", "pbf_capped_corrections", "neighbour_overflow", "room_wall_particles")
 """Per env and step in `info`, summed over the episode in `final_info`: every clamp or limit that could
 hide a failure, counted (RobotInWorld.limit_clamp_count: a contact pushed a joint onto its stop;
 ArticulationDynamics.velocity_clamp_count: a joint's velocity held at its limit by the drive step;
