@@ -255,8 +255,9 @@ class CouplerConfig:
     """Contacts of the driven collision spheres (the robot's) with the mug and the particles."""
 
     max_depenetration_speed: float = 1.0
-    """Cap on how fast a sphere's overlap with the mug is resolved [m/s] (as PhysX's
-    maxDepenetrationVelocity): per iteration at most this times h of correction."""
+    """Cap on how fast a sphere's overlap with the mug, a static shape or a particle is resolved [m/s] (as
+    PhysX's maxDepenetrationVelocity): over a substep the pair separates by at most this times h beyond
+    undoing its approach, whatever the iterations."""
     friction_anchor_margin: float = 1e-3
     """A sphere keeps its static-friction anchor on the mug while within this gap [m] of the wall (a
     contact that the last correction just pushed apart still sticks)."""

@@ -30,7 +30,7 @@ class SphereContacts:
     """`num_spheres` spheres per env in `world`, placed by an outside body (see the module doc)."""
 
     STATE = ("rs_pos", "rs_pos_prev", "rs_imp", "rs_imp_sub", "rs_mug_normal_imp", "rs_anchor", "rs_anchored",
-             "rs_anchor_next", "rs_give", "friction_capped", "depen_capped", "p_rs_overflow")
+             "rs_anchor_next", "rs_give", "friction_capped", "depen_capped", "p_rs_overflow", "p_rs_depen_capped")
     """Carried from one control step to the next (physics/state.py)."""
     PARAMS = ("rs_radius", "rs_w", "rs_mu")
     """Set by the body or per env: radii, effective inverse masses, friction."""
@@ -88,6 +88,7 @@ class SphereContacts:
         self.p_rs_index = ti.field(ti.i32, shape=(B, N, K))  # the spheres that pushed particle i, or -1
         self.p_rs_imp = ti.Vector.field(3, float, shape=(B, N, K))  # and its impulse on each
         self.p_rs_overflow = ti.field(ti.i32, shape=B)  # particle-iterations that met more spheres than slots
+        self.p_rs_depen_capped = ti.field(ti.i32, shape=B)  # particle-sphere push-outs at the speed cap, this step
         self.rs_give.fill(1.0)
         self.set_friction(None, world.cfg.static_friction, world.cfg.dynamic_friction)
 
@@ -152,6 +153,7 @@ class SphereContacts:
             self.friction_capped[i_env] = 0
             self.depen_capped[i_env] = 0
             self.p_rs_overflow[i_env] = 0
+            self.p_rs_depen_capped[i_env] = 0
         for i_env, i_s in ti.ndrange(self.num_envs, self.num_spheres):
             self.rs_imp[i_env, i_s] = ti.Vector.zero(float, 3)
             self.rs_mug_normal_imp[i_env, i_s] = 0.0
@@ -429,7 +431,9 @@ class SphereContacts:
         far put it (its pending move); the reaction on each sphere is kept (summed per env in order
         later), up to PARTICLE_SPHERE_SLOTS spheres per particle and iteration: the particle is pushed
         out of no sphere whose reaction it cannot record (counted, the rest left to the next iteration),
-        so momentum is kept.
+        so momentum is kept. Over a substep the pair separates at most at max_depenetration_speed beyond
+        undoing its approach, as a sphere from a static shape: a deep overlap resolves over substeps
+        (counted in p_rs_depen_capped) instead of throwing the particle.
 
         Only the spheres the substep's broad phase listed as reaching the particles are tested.
         """
@@ -451,7 +455,15 @@ class SphereContacts:
                     if used < K:
                         n = dvec / dist
                         w_s = n.dot(self.rs_w[i_env, i_s] @ n)
-                        dlam = (r + rs - dist) / (w_p + w_s)
+                        # the pair's relative move along n over the substep so far (out: > 0)
+                        moved = ((xi - self.world.x_prev[i_env, i_p])
+                                 - (self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
+                                    - self.rs_pos_prev[i_env, i_s])).dot(n)
+                        allowed = ti.max(self.cfg.max_depenetration_speed * self.world.h - moved, 0.0)
+                        depth = r + rs - dist
+                        if depth > allowed:
+                            self.p_rs_depen_capped[i_env] += 1
+                        dlam = ti.min(depth, allowed) / (w_p + w_s)
                         xi += w_p * dlam * n
                         self.p_rs_index[i_env, i_p, used] = i_s
                         self.p_rs_imp[i_env, i_p, used] = -dlam * n
@@ -559,6 +571,11 @@ class SphereContacts:
         """Per env: particle-iterations, over the last step, that overlapped more robot spheres than
         PARTICLE_SPHERE_SLOTS (the rest resolved in a later iteration), (num_envs,) int."""
         return self.p_rs_overflow.to_numpy()
+
+    def particle_sphere_depenetration_cap_count(self) -> np.ndarray:
+        """Per env: particle-sphere push-outs, over the last step, deeper than what max_depenetration_speed
+        left of the substep's separation (particle-iterations; the rest left to later substeps)."""
+        return self.p_rs_depen_capped.to_numpy()
 
     def depenetration_cap_count(self) -> np.ndarray:
         """Per env: how often, over the last step, a sphere's overlap (with the mug or a static shape) was

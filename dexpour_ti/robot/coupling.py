@@ -669,7 +669,8 @@ class RobotInWorld:
         """Every counted clamp of the last control step, per env, (num_envs,) int each: the coupler's
         (joints pushed onto a stop, joints the contacts' move left past a velocity limit), the drives'
         (joint-substeps at a velocity limit, carried past a stop and held there, at the effort limit),
-        the contacts' (depenetration caps, particles meeting more spheres than their slots,
+        the contacts' (depenetration caps, particles meeting more spheres than their slots or pushed
+        out of one at the depenetration cap,
         friction-cone clamps) and the world's (World.clamp_counts)."""
         return {"joint_limit_clamps": self.limit_clamp_count(),
                 "joint_velocity_clamps": self.dyn.velocity_clamp_count(),
@@ -678,6 +679,7 @@ class RobotInWorld:
                 "impulse_velocity_clamps": self.impulse_velocity_clamps.to_numpy(),
                 "depenetration_caps": self.contacts.depenetration_cap_count(),
                 "particle_sphere_overflow": self.contacts.particle_sphere_overflow_count(),
+                "particle_sphere_depenetration_caps": self.contacts.particle_sphere_depenetration_cap_count(),
                 "friction_cone_clamps": self.contacts.friction_cap_count(), **self.world.clamp_counts()}
 
     def touch(self) -> dict[str, np.ndarray]:

@@ -2,7 +2,8 @@
 
 CLAMP_COUNTS = ("joint_limit_clamps", "joint_velocity_clamps", "drive_stop_clamps", "effort_saturations",
                 "impulse_velocity_clamps", "depenetration_caps", "mug_depenetration_caps", "mug_friction_cone_clamps",
-                "particle_sphere_overflow", "friction_cone_clamps", "speed_capped_particles", "pbf_capped_corrections", "neighbour_overflow", "room_wall_particles")
+                "particle_sphere_overflow", "particle_sphere_depenetration_caps",
+                "friction_cone_clamps", "speed_capped_particles", "pbf_capped_corrections", "neighbour_overflow", "room_wall_particles")
 """Per env and step in `info`, summed over the episode in `final_info`: every clamp or limit that could
 hide a failure, counted (RobotInWorld.limit_clamp_count: a contact pushed a joint onto its stop;
 ArticulationDynamics.velocity_clamp_count: a joint's velocity held at its limit by the drive step;
@@ -15,6 +16,8 @@ World's mug_depenetration_caps: the mug's overlap with a static shape, likewise;
 World's mug_friction_cone_clamps: the mug sliding on a static shape (its friction at the cone);
 SphereContacts.particle_sphere_overflow_count: a particle overlapping more spheres than it records
 reactions for (the rest left to the next iteration);
+SphereContacts.particle_sphere_depenetration_cap_count: a particle's overlap with a sphere deeper than a
+substep may resolve;
 SphereContacts.friction_cap_count: a robot-mug contact slid; World.clamp_counts: particle speeds at
 the no-tunnelling cap, PBF corrections at their quarter-spacing cap, neighbours dropped by full lists,
 particles of spilled liquid stopped by the room's walls at world_half_extent)."""

@@ -65,6 +65,26 @@ def test_a_particle_pushed_by_two_spheres_gives_each_its_reaction():
     np.testing.assert_allclose(total, 0.0, atol=1e-6 * np.abs(p_particle).max() / 1e-3)
 
 
+def test_a_particle_sunk_into_a_sphere_leaves_at_the_depenetration_speed():
+    """A particle placed 6 mm into a sphere held still (6 mm in one substep would be metres per second) is
+    pushed out over substeps, at most at CouplerConfig.max_depenetration_speed; counted."""
+    cfg = WorldConfig(num_envs=1, max_particles=1, liquid=Liquid.PROXY, mug=None, gravity=(0.0, 0.0, 0.0))
+    world = World(cfg)
+    r_s, r_p = 0.02, world.radius
+    x0 = np.array([0.3, 0.0, 0.5])
+    world.set_particles(None, x0[None, None], mass=0.01)
+    centre = x0 - np.array([r_p + r_s - 0.006, 0.0, 0.0])
+    sphere = PointMasses(world, centre[None, None], np.inf, r_s)
+    v_cap = CouplerConfig().max_depenetration_speed
+    caps = 0
+    for _ in range(2):
+        sphere.step()
+        apart = world.particle_velocities()[0, 0, 0]
+        assert 0 < apart <= v_cap * (1 + 1e-3), apart
+        caps += int(sphere.contacts.particle_sphere_depenetration_cap_count()[0])
+    assert caps > 0
+
+
 @pytest.mark.parametrize("spin, energy_tol, momentum_tol", [(200.0, 1e-3, 0.1), (20.0, 1e-3, 0.02)])
 def test_a_free_spinning_mug_keeps_its_energy_and_angular_momentum(spin, energy_tol, momentum_tol):
     """A mug spinning about an axis 41 deg from its own in free fall (Euler's equations, torque-free)
