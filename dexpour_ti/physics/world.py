@@ -119,6 +119,7 @@ class World:
         self.overflowed = ti.field(ti.i32, shape=B)  # neighbours the full lists dropped, summed over substeps
         self.at_room_wall = ti.field(ti.i32, shape=B)  # particles against the room's walls at the step's end
         self.mug_depen_capped = ti.field(ti.i32, shape=B)  # mug-static point-iterations at the push-out cap
+        self.particle_mug_depen_capped = ti.field(ti.i32, shape=B)  # particle-mug push-outs at the cap
         self.mug_friction_capped = ti.field(ti.i32, shape=B)  # mug-static patch-iterations at the Coulomb cone
         # a substep's health check failed (a particle past max_speed, the mug past its bounds): blown_up
         # at the step's end (within the step, particles read blown_up while others would write it)
@@ -244,6 +245,7 @@ class World:
         self.overflowed[i_env] = 0
         self.at_room_wall[i_env] = 0
         self.mug_depen_capped[i_env] = 0
+        self.particle_mug_depen_capped[i_env] = 0
         self.mug_friction_capped[i_env] = 0
         if ti.static(self.fluid_mode):
             self.pbf.capped[i_env] = 0
@@ -414,9 +416,17 @@ class World:
             inv_i = self.mug_inv_inertia_world(rot)
             w_p = 1.0 / self.particle_mass[i_env]
             w_m = self.mug_w(i_env, arm, nw, inv_i)
-            dlam = (r - d) / (w_p + w_m)
             dp = (xi - self.x_prev[i_env, i_p]) - (pc - self.mug_point_prev(i_env, pc, rot))
-            corr = positional_friction(dp, nw, r - d, self.mu_p_s, self.mu_p_k)
+            # the approach of the substep undone, and the pair separates at most at
+            # max_depenetration_speed beyond it: a particle driven deep into the wall (by a finger)
+            # resolves over substeps instead of throwing the mug (counted)
+            allowed = ti.max(self.cfg.max_depenetration_speed * self.h - dp.dot(nw), 0.0)
+            depth = r - d
+            if depth > allowed:
+                self.particle_mug_depen_capped[i_env] += 1
+                depth = allowed
+            dlam = depth / (w_p + w_m)
+            corr = positional_friction(dp, nw, depth, self.mu_p_s, self.mu_p_k)
             imp = dlam * nw + corr / (w_p + w_m)
             self.x[i_env, i_p] = xi + w_p * imp
             lin += -imp
@@ -991,12 +1001,13 @@ class World:
     def clamp_counts(self) -> dict[str, np.ndarray]:
         """Per env, over the last control step, (num_envs,) int each: particle-substeps whose speed was
         capped at `speed_cap` (the no-tunnelling bound), PBF corrections capped at a quarter spacing
-        (0 with proxies), mug-static contact point-iterations whose push-out met
+        (0 with proxies), mug-static contact point-iterations and particle-mug push-outs that met
         max_depenetration_speed, mug-static friction patches that met the Coulomb cone (the mug slid),
         neighbours dropped by full lists, and particles against the room's walls at the step's end
         (spilled liquid that slid to the edge of the world)."""
         pbf = self.pbf.capped.to_numpy() if self.fluid_mode else np.zeros(self.num_envs, np.int32)
         return {"speed_capped_particles": self.speed_capped.to_numpy(), "pbf_capped_corrections": pbf,
                 "mug_depenetration_caps": self.mug_depen_capped.to_numpy(),
+                "particle_mug_depenetration_caps": self.particle_mug_depen_capped.to_numpy(),
                 "mug_friction_cone_clamps": self.mug_friction_capped.to_numpy(),
                 "neighbour_overflow": self.overflowed.to_numpy(), "room_wall_particles": self.at_room_wall.to_numpy()}
