@@ -46,16 +46,21 @@ test-fast: $(STAMP)
 # episodes + one DAgger round, then 50 PPO iterations (the `quick` preset's 16 envs); it pours
 # (README). Leaves runs/ppo/quick/ with policy_best.pt, policy.pt, checkpoints, progress.csv,
 # TensorBoard logs and reward.png, and prints the commands that evaluate and render it.
-# `make train-pure` is the paper's method (pure PPO) on the same preset; the paper's scale is
-# `--preset paper` on a GPU; see README for the rest.
+# `make train-pure` is the paper's method (pure PPO, below); the paper's scale is `--preset paper` on
+# a GPU; see README for the rest.
 train: $(STAMP)
 	@echo "[train] behaviour cloning (16 expert episodes, 1 DAgger round) + 50 PPO iterations, proxies, about 6 min on 2 cores with an empty kernel cache"
 	$(PY) train/ppo.py --preset quick --demos 16 --dagger-rounds 1 --ablation full --iterations 50 --seed 1 \
 	  --backend $(BACKEND) --run-dir runs/ppo/quick --overwrite
 
+# The paper's method, pure PPO (no demonstration, no expert), as README's pure-PPO table ran it: the
+# `cpu` preset (64 envs), synergy actions, proxies, fills drawn from 0.3-0.7, 110 minutes of wall time
+# (its bar counts them). Leaves runs/ppo/pure/ as `make train` does.
 train-pure: $(STAMP)
-	@echo "[train] pure PPO with the paper's settings, the quick preset (250 iterations, about 6 min on 2 cores)"
-	$(PY) train/ppo.py --preset quick --backend $(BACKEND) --run-dir runs/ppo/quick_pure --overwrite
+	@echo "[train] pure PPO (no demonstrations), synergy actions, proxies, 110 min on 2 cores"
+	$(PY) train/ppo.py --preset cpu --iterations 5200 --action-mode synergy --grasp-shaping lambda \
+	  --curriculum-by competence --grip-log-std-init -1.0 --max-minutes 110 --seed 2 \
+	  --backend $(BACKEND) --run-dir runs/ppo/pure --overwrite
 
 # The scripted expert: its pour evaluated on the task (proxies) and rendered in fluid.
 demo: $(STAMP)

@@ -26,6 +26,7 @@ if str(ROOT) not in sys.path:  # `python train/eval.py` from anywhere
 
 from dexpour_ti import cli  # noqa: E402
 from dexpour_ti.task.clamps import CLAMP_COUNTS  # noqa: E402
+from dexpour_ti.task.infos import episode_of  # noqa: E402
 from train.device import DEVICES, device_or_usage_error  # noqa: E402
 
 METRICS = ("transfer_efficiency", "spilled_fraction", "align_success", "grasp_success", "rmse_cup_acc",
@@ -91,8 +92,10 @@ def evaluate(policy: str, liquid: str, fill: float, episodes: int, num_envs: int
             obs, _, term, trunc, info = env.step(a)
             ended = (term | trunc) & ~done
             for i in np.flatnonzero(ended):
-                final[i] = {k: np.asarray(v)[i].item() for k, v in info["final_info"].items()}
+                final[i] = episode_of(info["final_info"], i)
             done |= term | trunc
+            if (term | trunc).any() and not done.all():  # an ended env idles in a fresh episode till the round ends
+                obs, _ = env.reset(options={"env_ids": np.flatnonzero(term | trunc)})
         for i in range(num_envs):
             if len(per_episode["seed"]) < episodes:
                 for k in (*METRICS, *sums):

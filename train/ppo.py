@@ -388,8 +388,14 @@ def train(args: argparse.Namespace) -> int:
         vec.set_options({"elapsed_steps": rng.integers(0, env.max_steps, env.num_envs)})
         model._last_obs = None  # (the first learn() resets with them)
     fresh: list[dict] = []  # the episodes of the last iteration, for the competence rule
-    bar = tqdm(total=p.iterations, initial=iteration, desc=f"PPO {p.name}", unit="it", file=sys.stderr,
-               disable=args.no_progress, dynamic_ncols=True)
+    # the bar counts what bounds the run: its iterations, or with a wall-time budget the budget's seconds
+    # (the run stops at whichever comes first), so that its ETA holds from the first iteration
+    if budget is None:
+        bar = tqdm(total=p.iterations, initial=iteration, desc=f"PPO {p.name}", unit="it", file=sys.stderr,
+                   disable=args.no_progress, dynamic_ncols=True)
+    else:
+        bar = tqdm(total=round(budget), desc=f"PPO {p.name}, {args.max_minutes:g} min", unit="s", file=sys.stderr,
+                   disable=args.no_progress, dynamic_ncols=True)
 
     def wall() -> float:  # training wall time, across resumes
         return wall0 + time.time() - t_start
@@ -450,8 +456,8 @@ def train(args: argparse.Namespace) -> int:
         model.logger.dump(model.num_timesteps)
         with open(run / "progress.csv", "a", newline="") as f:
             csv.DictWriter(f, fieldnames=columns).writerow(row)
-        bar.update(1)
-        post = {"stage": stage + 1, "sps": f"{row['fps']:.0f}", "lr": f"{sched.lr:.1e}"}
+        bar.update(1 if budget is None else min(round(time.time() - t_start), bar.total) - bar.n)
+        post = {"it": iteration, "stage": stage + 1, "sps": f"{row['fps']:.0f}", "lr": f"{sched.lr:.1e}"}
         if row["episode_return"] is not None:
             post.update(ret=f"{row['episode_return']:.0f}", transfer=f"{row['transfer_efficiency']:.2f}")
         bar.set_postfix(post)

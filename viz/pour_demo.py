@@ -21,6 +21,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dexpour_ti import backend, cli  # noqa: E402
+from dexpour_ti.task.infos import episode_of  # noqa: E402
 
 SNAPSHOTS = (2.0, 4.5, 7.0, 8.5, 9.6, 10.6)
 
@@ -89,7 +90,7 @@ def main(argv=None) -> int:
             snaps.append((t, st.mug_pos[0].copy(), st.mug_axis[0].copy(), env.robot.kin.sphere_positions()[0].copy(),
                           env.world.particle_positions()[0, :n].copy(), info["transfer_efficiency"][0]))
         if term[0] or trunc[0]:
-            final = {k2: np.asarray(v)[0].item() for k2, v in info["final_info"].items()}
+            final = episode_of(info["final_info"], 0)
             break
         if k % 60 == 59:
             print(f"[pour] t = {t:.0f} s, in the bowl {info['transfer_efficiency'][0]:.2f}", file=sys.stderr, flush=True)

@@ -21,6 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from dexpour_ti import cli  # noqa: E402
+from dexpour_ti.task.infos import episode_of  # noqa: E402
 
 if TYPE_CHECKING:
     from dexpour_ti.task.env import DexPourVecEnv
@@ -116,7 +117,8 @@ def render_episode(envs: DexPourVecEnv | Sequence[DexPourVecEnv], policies: Poli
 
     Each env (made with autoreset=False) is reset (with `seed`, if given) and stepped with its policy
     until the episode of the rendered env ends (`env_index`; None: all its envs, tiled in a grid);
-    an env that ended first keeps showing its last frame. Every `every`-th step (and the first and
+    an env that ended first keeps showing its last state (drawn in the step it ended; it then idles
+    in a fresh episode). Every `every`-th step (and the first and
     last state) becomes a frame: `out_dir/frame_00000.png`..., `out_dir/{name}.mp4` at `fps`, and
     with `gif` a half-size `out_dir/{name}.gif`. Several envs: the same policy and seed in proxy and
     fluid give the side-by-side comparison. Each panel is captioned with its label (`labels`, one
@@ -155,17 +157,21 @@ def render_episode(envs: DexPourVecEnv | Sequence[DexPourVecEnv], policies: Poli
     t_render = t_sim = 0.0
     step = n_frames = 0
 
+    def draw(k: int, j: int) -> None:
+        """Panel j of env group k: its env as it stands, captioned."""
+        e, i = envs[k], ids[k][j]
+        text = f"{labels[k]}  " if labels else ""
+        text += f"t = {e.steps[i] * e.ctrl_dt:.1f} s" + (f"  (env {i})" if len(ids[k]) > 1 else "")
+        last_img[k][j] = caption(renderer.render_env(e, i, camera), text)
+
     def shoot() -> None:
         nonlocal t_render, n_frames
         t0 = time.perf_counter()
         panels = []
         for k, e in enumerate(envs):
             for j, i in enumerate(ids[k]):
-                if not frozen[k][j]:  # an ended panel keeps showing its final frame
-                    text = f"{labels[k]}  " if labels else ""
-                    text += f"t = {e.steps[i] * e.ctrl_dt:.1f} s" + (f"  (env {i})" if len(ids[k]) > 1 else "")
-                    last_img[k][j] = caption(renderer.render_env(e, i, camera), text)
-                    frozen[k][j] = bool(done[k][i])
+                if not frozen[k][j]:  # an ended panel keeps showing its final frame (drawn as it ended)
+                    draw(k, j)
             panels.append(last_img[k][0] if len(ids[k]) == 1 else tile(last_img[k]))
         img = np.concatenate(panels, axis=1) if len(panels) > 1 else panels[0]
         if png:
@@ -188,8 +194,14 @@ def render_episode(envs: DexPourVecEnv | Sequence[DexPourVecEnv], policies: Poli
             obs[k], _, term, trunc, info = e.step(policies[k](obs[k]))
             ended = (term | trunc) & ~done[k]
             for i in np.flatnonzero(ended):
-                finals[k][int(i)] = {key: np.asarray(v)[i].item() for key, v in info["final_info"].items()}
+                finals[k][int(i)] = episode_of(info["final_info"], i)
             done[k] |= term | trunc
+            for j, i in enumerate(ids[k]):  # a rendered env's last state, drawn before it idles in a fresh episode
+                if ended[i]:
+                    draw(k, j)
+                    frozen[k][j] = True
+            if (term | trunc).any() and not all(done[k][i] for i in ids[k]):
+                obs[k], _ = e.reset(options={"env_ids": np.flatnonzero(term | trunc)})
         step += 1
         t_sim += time.perf_counter() - t0
         if step % every == 0 or all(d[i].all() for d, i in zip(done, ids)) or step == limit:

@@ -1,6 +1,11 @@
 """DexPour as a native `gymnasium.vector.VectorEnv`: num_envs worlds in one solver, autoreset in the
 same step (`final_obs` / `final_info` for the envs that ended), per-env seeding and subset resets.
 
+The info follows Gymnasium 1.x's vector layout: every entry (nested dicts' too) has its `_key` mask of
+the envs it holds; `final_obs` is an object array of the ended envs' last observations (None for the
+others), `final_info` holds the ended episodes' figures (zero for the others). `episode_of` reads one
+env's episode out of it (task/infos.py).
+
 Observation layout: `OBS_LAYOUT` (docs/task.md lists every index). Actions: "joint" mode, 23 values
 in [-1, 1], each the change of that joint's position target this step in units of its scale (arm
 0.05 rad, hand 0.1 rad by default; targets accumulate from the previous target, clipped to the
@@ -27,6 +32,7 @@ from dexpour_ti.robot.scripted_grasp import hand_synergy
 from dexpour_ti.task import metrics, rewards
 from dexpour_ti.task.clamps import CLAMP_COUNTS
 from dexpour_ti.task.config import MOTION_TERMS, TERM_NAMES, TaskConfig
+from dexpour_ti.task.infos import with_masks
 
 D = constants.DOF
 NUM_HAND_DOF = D - constants.NUM_ARM_DOF
@@ -63,10 +69,16 @@ class DexPourVecEnv(VectorEnv):
     the one `DEXPOUR_BACKEND` names, default taichi-cpu)."""
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"], "render_fps": 60}
+    """The class's default; an env made with autoreset=False says AutoresetMode.DISABLED in its own."""
 
-    def __init__(self, cfg: TaskConfig | None = None, *, autoreset: bool = True, render_mode: str | None = None,
-                 render_resolution: tuple[int, int] = (640, 480), render_camera: str = "side") -> None:
-        """`render_mode="rgb_array"`: `render()` draws every env offscreen (GGUI; Vulkan's software driver
+    def __init__(self, cfg: TaskConfig | None = None, *, autoreset: bool | AutoresetMode = True,
+                 render_mode: str | None = None, render_resolution: tuple[int, int] = (640, 480),
+                 render_camera: str = "side") -> None:
+        """`autoreset`: True (AutoresetMode.SAME_STEP: an ended env restarts in the step that ended it, its
+        last observation in info["final_obs"]; the trainers' mode), AutoresetMode.NEXT_STEP (Gymnasium's
+        default: the step after the end restarts it, reward 0, the action ignored; what Gymnasium's
+        observation wrappers need), or False / AutoresetMode.DISABLED (ended envs wait for a `reset`).
+        `render_mode="rgb_array"`: `render()` draws every env offscreen (GGUI; Vulkan's software driver
         without a GPU) at `render_resolution` (width, height) from `render_camera` (side, top, grasp)."""
         cfg = TaskConfig() if cfg is None else cfg
         if render_mode not in (None, "rgb_array"):
@@ -78,7 +90,15 @@ class DexPourVecEnv(VectorEnv):
         self.render_mode, self.render_resolution, self.render_camera = render_mode, render_resolution, render_camera
         ensure_backend()
         self.cfg = cfg
-        self.autoreset = autoreset
+        if isinstance(autoreset, AutoresetMode):
+            mode = autoreset
+        elif isinstance(autoreset, bool):
+            mode = AutoresetMode.SAME_STEP if autoreset else AutoresetMode.DISABLED
+        else:
+            raise ValueError(f"autoreset must be a bool or an AutoresetMode, got {autoreset!r}")
+        self.autoreset_mode = mode
+        self.autoreset = mode == AutoresetMode.SAME_STEP
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.num_envs = B = cfg.num_envs
         lowest, highest = cfg.fills
         if cfg.liquid == Liquid.FLUID and scene.fill_count(MugGeometry(), lowest, cfg.particle_spacing) < 1:
@@ -121,6 +141,7 @@ class DexPourVecEnv(VectorEnv):
         self.targets = np.tile(constants.HOME_QPOS, (B, 1))
         self.prev_action = np.zeros((B, self.action_dim))
         self.steps = np.zeros(B, np.int64)
+        self.ended = np.zeros(B, bool)  # the envs whose episode ended, until reset (not in SAME_STEP mode)
         self.empty_steps = np.zeros(B, np.int64)
         self.fell_ever = np.zeros(B, bool)  # the mug lay on the floor / left the workspace during the episode
         self.left_ever = np.zeros(B, bool)
@@ -157,13 +178,17 @@ class DexPourVecEnv(VectorEnv):
     # ------------------------------------------------------------------ resets
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         """Reset all envs, or those `options["env_ids"]` lists or `options["reset_mask"]` (num_envs bools,
-        Gymnasium's subset reset) marks; seed: one int (env i gets seed + i) or one per env.
+        Gymnasium's subset reset) marks; seed: one int (env i gets seed + i) or one per env. The vector
+        env's own generator (`np_random`, `np_random_seed`) takes the int, or a list's first entry.
 
         `options["elapsed_steps"]` (num_envs ints in [0, max_steps)): each reset env's new episode starts
         with that many control steps already counted, so it reaches its time limit that much earlier
         (rsl_rl's `init_at_random_ep_len`: a trainer's first episodes end at different times instead of
         all together). The state is the same fresh reset; only the step count (and the time observation)
-        differ."""
+        differ.
+
+        `options["fill"]` (one fraction, or num_envs): the fill of the reset envs' new episodes instead of
+        the config's (its fill, or a draw from its fill_range), in (0, the config's highest fill]."""
         env_ids = np.arange(self.num_envs)
         if options and options.get("env_ids") is not None:
             env_ids = np.asarray(options["env_ids"], np.int64)
@@ -177,13 +202,21 @@ class DexPourVecEnv(VectorEnv):
                                     or (elapsed < 0).any() or (elapsed >= self.max_steps).any()):
             raise ValueError(f"options['elapsed_steps'] must be {self.num_envs} integers in [0, {self.max_steps}), "
                              f"got {elapsed!r}")
+        fills = None
+        if options and options.get("fill") is not None:
+            raw, highest = np.asarray(options["fill"], float).reshape(-1), self.cfg.fills[1]
+            if raw.size not in (1, self.num_envs) or not ((raw > 0) & (raw <= highest + 1e-12)).all():
+                raise ValueError(f"options['fill'] must be one or {self.num_envs} fractions in (0, {highest}] "
+                                 f"(the config's highest fill sets the capacity), got {options['fill']!r}")
+            fills = np.broadcast_to(raw, (self.num_envs,)).copy()
         if seed is not None:
             seeds = [seed + i for i in range(self.num_envs)] if np.isscalar(seed) else list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed must be an int or {self.num_envs} ints, got {len(seeds)}")
+            super().reset(seed=int(seeds[0]))
             for i in env_ids:
                 self._rngs[i] = np.random.default_rng(seeds[i])
-        self.reset_envs(env_ids)
+        self.reset_envs(env_ids, fills=None if fills is None else fills[env_ids])
         if elapsed is not None:
             self.steps[env_ids] = elapsed[env_ids]
         self._reward_state()
@@ -191,8 +224,9 @@ class DexPourVecEnv(VectorEnv):
         self._obs_last = obs.copy()
         return obs, {}
 
-    def reset_envs(self, env_ids: np.ndarray) -> None:
-        """Re-randomise and restart the listed envs; the others are not touched."""
+    def reset_envs(self, env_ids: np.ndarray, fills: np.ndarray | None = None) -> None:
+        """Re-randomise and restart the listed envs (at `fills`, one per listed env, instead of the
+        config's fill); the others are not touched."""
         env_ids = np.asarray(env_ids, np.int64)
         if len(env_ids) == 0:
             return
@@ -207,6 +241,8 @@ class DexPourVecEnv(VectorEnv):
                               constants.POSITION_LOWER, constants.POSITION_UPPER))
             if cfg.fill_range is not None:  # drawn last: a fixed-fill env's draws are those without a range
                 self.fill[i] = g.uniform(*cfg.fill_range)
+        if fills is not None:
+            self.fill[env_ids] = fills
         mug_xy, bowl_xy, q0 = np.array(mug_xy), np.array(bowl_xy), np.array(q0)
         mug_pos = np.concatenate([mug_xy, np.zeros((len(env_ids), 1))], axis=1)
         self.world.set_mug_pose(env_ids, mug_pos)
@@ -220,6 +256,7 @@ class DexPourVecEnv(VectorEnv):
         self.robot.reset(q_all, qd_all, targets=self.targets)
         self.prev_action[env_ids] = 0.0
         self.steps[env_ids] = 0
+        self.ended[env_ids] = False
         self.empty_steps[env_ids] = 0
         self.fell_ever[env_ids] = False
         self.left_ever[env_ids] = False
@@ -291,6 +328,11 @@ class DexPourVecEnv(VectorEnv):
 
     def step(self, actions):
         a = self._check_action(actions)
+        restart = self.ended.copy()  # NEXT_STEP mode: the envs this step restarts
+        if restart.any() and self.autoreset_mode == AutoresetMode.DISABLED:
+            raise RuntimeError(f"the episodes of envs {np.flatnonzero(self.ended).tolist()} have ended and this env "
+                               "does not reset them (autoreset=False): reset them first, e.g. "
+                               "reset(options={'env_ids': ids})")
         self._apply_action(a)
         self.robot.step()
         self.steps += 1
@@ -326,13 +368,19 @@ class DexPourVecEnv(VectorEnv):
         step_counts = self.robot.clamp_counts()
         for k, v in step_counts.items():
             self.ep_counts[k] += v
-        info: dict[str, Any] = {
+        info: dict[str, Any] = with_masks({
             "reward_terms": {k: v.copy() for k, v in rew.weighted.items()},
             "reward_raw": {k: v.copy() for k, v in rew.raw.items()},
             "gates": {k: v.copy() for k, v in rew.gates.items()},
             "transfer_efficiency": in_bowl, "spilled_fraction": spilled, "in_mug_fraction": in_mug,
             "success": success, "blown_up": blown, "stage": np.full(self.num_envs, self.stage), **step_counts,
-        }
+        }, ~restart)
+        if restart.any():  # NEXT_STEP: the ended envs start afresh; the step they took from the end is dropped
+            ids = np.flatnonzero(restart)
+            self.reset_envs(ids)
+            self._reward_state()
+            obs[ids] = self._observe()[ids]
+            reward[ids], terminated[ids], truncated[ids] = 0.0, False, False
         done = terminated | truncated
         if done.any():
             ids = np.flatnonzero(done)
@@ -341,16 +389,20 @@ class DexPourVecEnv(VectorEnv):
             final_info.update({k: v.copy() for k, v in self.ep_counts.items()})  # the episode's sums
             final_info["palm_reanchors"] = self.palm_reanchors.copy()
             final_info["fill"] = self.fill.copy()
-            final_obs = np.zeros_like(obs)
-            final_obs[ids] = obs[ids]
-            info["final_obs"] = final_obs
-            info["_final_obs"] = done.copy()
-            info["final_info"] = final_info
+            if self.autoreset:  # (otherwise the observation itself is the final one)
+                final_obs = np.full(self.num_envs, None, dtype=object)
+                for i in ids:
+                    final_obs[i] = obs[i].copy()
+                info["final_obs"] = final_obs
+                info["_final_obs"] = done.copy()
+            info["final_info"] = with_masks(final_info, done)
             info["_final_info"] = done.copy()
             if self.autoreset:
                 self.reset_envs(ids)
                 self._reward_state()  # the restarted envs' state, for last_state()
                 obs[ids] = self._observe()[ids]
+            else:
+                self.ended[ids] = True
         self._obs_last = obs.copy()
         return obs, reward.astype(np.float64), terminated, truncated, info
 

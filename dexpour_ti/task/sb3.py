@@ -14,6 +14,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from dexpour_ti.task.env import DexPourVecEnv
+from dexpour_ti.task.infos import episode_of
 
 
 class SB3VecEnv(VecEnv):
@@ -50,21 +51,48 @@ class SB3VecEnv(VecEnv):
             infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
             fi = info["final_info"]
             infos[i]["episode"] = {"r": float(fi["episode_return"][i]), "l": int(fi["episode_length"][i])}
-            infos[i]["metrics"] = {k: np.asarray(v)[i].item() for k, v in fi.items()}
+            infos[i]["metrics"] = episode_of(fi, i)
         self.last_info = info
         return obs, rew.astype(np.float32), dones, infos
 
     def close(self) -> None:
         self.env.close()
 
+    def get_images(self) -> list[np.ndarray | None]:
+        """One frame per env (DexPourVecEnv.render; None without render_mode="rgb_array"): what SB3's
+        `render` tiles and VecVideoRecorder records."""
+        frames = self.env.render()
+        return [None] * self.num_envs if frames is None else list(frames)
+
+    def _per_env(self, value: Any, indices) -> list[Any]:
+        """A batched value split per env (a sequence of num_envs entries: entry i is env i's), else the
+        shared value once per index."""
+        ids = self._indices(indices)
+        if isinstance(value, (list, tuple, np.ndarray)) and len(value) == self.num_envs:
+            return [value[i] for i in ids]
+        return [value] * len(ids)
+
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        return [getattr(self.env, attr_name)] * len(self._indices(indices))
+        """The batched env's attribute per env: env i's entry of one that holds one per env, else the
+        shared value."""
+        return self._per_env(getattr(self.env, attr_name), indices)
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        setattr(self.env, attr_name, value)
+        """Set env i's entry of an attribute that holds one per env (numpy arrays of num_envs), only at
+        `indices`; a shared attribute only for all envs at once."""
+        current = getattr(self.env, attr_name, None)
+        ids = self._indices(indices)
+        if isinstance(current, np.ndarray) and current.shape[:1] == (self.num_envs,):
+            current[ids] = value
+        elif len(ids) == self.num_envs:
+            setattr(self.env, attr_name, value)
+        else:
+            raise ValueError(f"{attr_name!r} is shared by all {self.num_envs} envs of the batched env: set it for "
+                             f"all of them (indices=None), not for {ids}")
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
-        return [getattr(self.env, method_name)(*method_args, **method_kwargs)]
+        """The batched env's method, called once; its result split per env as `get_attr` does."""
+        return self._per_env(getattr(self.env, method_name)(*method_args, **method_kwargs), indices)
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
         return [False] * len(self._indices(indices))
@@ -72,4 +100,4 @@ class SB3VecEnv(VecEnv):
     def _indices(self, indices) -> list[int]:
         if indices is None:
             return list(range(self.num_envs))
-        return [indices] if isinstance(indices, int) else list(indices)
+        return [indices] if isinstance(indices, (int, np.integer)) else list(indices)

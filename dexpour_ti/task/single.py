@@ -14,18 +14,31 @@ import numpy as np
 
 from dexpour_ti.physics.config import WorldConfig
 from dexpour_ti.task.config import TaskConfig
+from dexpour_ti.task.infos import one_env
 
 CONTROL_DT = WorldConfig().ctrl_dt
 """[s] One control step (the world's default, 1/60 s)."""
 
 
 class DexPourEnv(gym.Env):
-    """A `DexPourVecEnv` of one env without autoreset (the backend: as `DexPourVecEnv` starts it)."""
+    """A `DexPourVecEnv` of one env without autoreset (the backend: as `DexPourVecEnv` starts it).
+
+    One time limit: made by `gym.make("DexPour-v0", max_episode_steps=N)` (default 840 steps, 14 s) the
+    registry's TimeLimit ends the episode and the env keeps none of its own (`own_time_limit=False`);
+    built directly, it ends at the config's `episode_seconds`. Either way the time observation
+    (TaskConfig.observe_time) is the elapsed time, whatever the limit. `step`'s info is the vector
+    env's for this one env (numbers instead of arrays, no masks); an ended episode's figures are in
+    info["final_info"]."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 60}
 
+    RESET_OPTIONS = ("fill",)
+    """`reset(options=...)` keys: "fill", this episode's fill (a fraction of the mug's capacity, up to
+    the config's highest fill)."""
+
     def __init__(self, cfg: TaskConfig | None = None, render_mode: str | None = None,
-                 render_resolution: tuple[int, int] = (640, 480), render_camera: str = "side", **overrides) -> None:
+                 render_resolution: tuple[int, int] = (640, 480), render_camera: str = "side",
+                 own_time_limit: bool = True, **overrides) -> None:
         """`render_mode="rgb_array"`: `render()` returns the frame (H, W, 3) uint8 (DexPourVecEnv.render);
         the other keywords are `TaskConfig` fields."""
         from dexpour_ti.task.env import DexPourVecEnv
@@ -33,6 +46,8 @@ class DexPourEnv(gym.Env):
         cfg = replace(cfg or TaskConfig(), num_envs=1, **overrides)
         self.vec = DexPourVecEnv(cfg, autoreset=False, render_mode=render_mode, render_resolution=render_resolution,
                                  render_camera=render_camera)
+        if not own_time_limit:
+            self.vec.max_steps = np.iinfo(np.int64).max  # the TimeLimit wrapper's instead
         self.render_mode = render_mode
         self.observation_space = self.vec.single_observation_space
         self.action_space = self.vec.single_action_space
@@ -40,9 +55,13 @@ class DexPourEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        obs, _ = self.vec.reset(seed=seed)
+        unknown = set(options or {}) - set(self.RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; this env takes {list(self.RESET_OPTIONS)}")
+        vec_options = None if not options or options.get("fill") is None else {"fill": [float(options["fill"])]}
+        obs, _ = self.vec.reset(seed=seed, options=vec_options)
         self._needs_reset = False
-        return obs[0], {}
+        return obs[0], {"fill": float(self.vec.fill[0])}
 
     def step(self, action):
         if self._needs_reset:
@@ -53,16 +72,16 @@ class DexPourEnv(gym.Env):
         obs, rew, term, trunc, info = self.vec.step(a[None])
         done = bool(term[0] or trunc[0])
         self._needs_reset = done
-        out = {"transfer_efficiency": float(info["transfer_efficiency"][0]),
-               "reward_terms": {k: float(v[0]) for k, v in info["reward_terms"].items()},
-               "gates": {k: bool(v[0]) for k, v in info["gates"].items()}}
-        if done:
-            out["episode"] = {k: np.asarray(v)[0].item() for k, v in info["final_info"].items()}
-        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), out
+        return obs[0], float(rew[0]), bool(term[0]), bool(trunc[0]), one_env(info, 0)
 
     def render(self) -> np.ndarray | None:
         frames = self.vec.render()
         return None if frames is None else frames[0]
+
+
+def make_env(**kwargs) -> DexPourEnv:
+    """`gym.make`'s entry point: the registry's TimeLimit is the episode's one limit."""
+    return DexPourEnv(own_time_limit=False, **kwargs)
 
 
 def make_vec_env(num_envs: int = 1, max_episode_steps: int | None = None, cfg: TaskConfig | None = None,
@@ -82,6 +101,6 @@ def make_vec_env(num_envs: int = 1, max_episode_steps: int | None = None, cfg: T
 def register() -> None:
     """Register "DexPour-v0" with gymnasium (idempotent)."""
     if "DexPour-v0" not in gym.registry:
-        gym.register("DexPour-v0", entry_point="dexpour_ti.task.single:DexPourEnv",
+        gym.register("DexPour-v0", entry_point="dexpour_ti.task.single:make_env",
                      vector_entry_point="dexpour_ti.task.single:make_vec_env",
                      max_episode_steps=round(TaskConfig().episode_seconds / CONTROL_DT))

@@ -116,7 +116,7 @@ def test_time_limit_autoreset_and_final_info(env):
     assert (fi["episode_length"] == STEPS).all()
     assert fi["episode_return"] == pytest.approx(sum(fi[f"sum_{t}"] for t in env.tracker.terms))
     assert (env.steps == 0).all()  # restarted in the same step
-    assert not np.array_equal(info["final_obs"], obs)
+    assert not np.array_equal(np.stack(info["final_obs"]), obs)
     assert set(info["reward_terms"]) == set(info["reward_raw"]) and "r_grasp" in info["reward_terms"]
     # every counted clamp, per step in info and summed over the episode in final_info, under the trainer's names
     assert set(env.robot.clamp_counts()) == set(CLAMP_COUNTS)

@@ -14,6 +14,7 @@ from dexpour_ti.physics.config import Liquid
 from dexpour_ti.task.config import STAGE_TERMS, TaskConfig
 from dexpour_ti.task.env import DexPourVecEnv
 from dexpour_ti.task.expert import ScriptedExpert
+from dexpour_ti.task.infos import episode_of
 
 pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
 
@@ -35,10 +36,12 @@ def _expert_episodes(env, seed: int) -> list[tuple[dict, dict]]:
         _, _, term, trunc, info = env.step(expert.act())
         for i in range(env.num_envs):
             for g, v in info["gates"].items():
-                if v[i] and g not in first[i] and i not in final:
+                if not g.startswith("_") and v[i] and g not in first[i] and i not in final:
                     first[i][g] = k
         for i in np.flatnonzero(term | trunc):
-            final.setdefault(int(i), {k2: np.asarray(v)[i].item() for k2, v in info["final_info"].items()})
+            final.setdefault(int(i), episode_of(info["final_info"], i))
+        if (term | trunc).any():  # (an ended env idles in a fresh episode until the others end)
+            env.reset(options={"env_ids": np.flatnonzero(term | trunc)})
         if len(final) == env.num_envs:
             return [(final[i], first[i]) for i in range(env.num_envs)]
     raise AssertionError("an episode did not end")

@@ -176,3 +176,32 @@ def test_gymnasium_render_mode_rgb_array(setup):
         DexPourVecEnv(render_mode="depth")
     with pytest.raises(ValueError, match="unknown camera"):
         DexPourVecEnv(render_mode="rgb_array", render_camera="front")
+
+
+def test_sb3s_video_recorder_wraps_the_adapter_unchanged(setup, tmp_path):
+    """SB3's VecVideoRecorder on the SB3 adapter: get_images gives each env's frame, SB3 tiles them,
+    and the clip it writes reads back with its frames, each the two envs' frames in SB3's tiling."""
+    import imageio.v2 as iio
+    from stable_baselines3.common.vec_env import VecVideoRecorder
+    from stable_baselines3.common.vec_env.base_vec_env import tile_images
+
+    from dexpour_ti.physics.config import Liquid
+    from dexpour_ti.task.config import TaskConfig
+    from dexpour_ti.task.env import DexPourVecEnv
+    from dexpour_ti.task.sb3 import SB3VecEnv
+
+    env = DexPourVecEnv(TaskConfig(num_envs=2, liquid=Liquid.PROXY, episode_seconds=0.2, seed=7),
+                        render_mode="rgb_array", render_resolution=RES)
+    adapter = SB3VecEnv(env)
+    frames = adapter.get_images()
+    assert len(frames) == 2 and frames[0].shape == (RES[1], RES[0], 3)
+    venv = VecVideoRecorder(adapter, str(tmp_path), record_video_trigger=lambda step: step == 0, video_length=5,
+                            name_prefix="clip")
+    venv.reset()
+    for _ in range(6):
+        venv.step(np.zeros((2, 23), np.float32))
+    venv.close()
+    clips = sorted(tmp_path.glob("clip*.mp4"))
+    assert len(clips) == 1
+    read = iio.mimread(clips[0])
+    assert len(read) >= 5 and read[0].shape == tile_images(frames).shape
