@@ -92,7 +92,7 @@ def train_fills(args) -> tuple[float, float]:
 
 def build_task_config(args, p: TrainPreset):
     from dexpour_ti.physics.config import Liquid
-    from dexpour_ti.task.config import Gates, TaskConfig, ablation
+    from dexpour_ti.task.config import Gates, RewardShape, TaskConfig, ablation
 
     liquid = {"proxy": Liquid.PROXY, "fluid": Liquid.FLUID}.get(args.liquid)
     if liquid is None:
@@ -107,7 +107,8 @@ def build_task_config(args, p: TrainPreset):
                       fill_range=None if args.fill is not None else train_fills(args),
                       **OBSERVATIONS[args.obs], curriculum=p.curriculum(), **spacing,
                       episode_seconds=args.episode_seconds, action_mode=getattr(args, "action_mode", "joint"),
-                      gates=Gates(grasp_shaping=getattr(args, "grasp_shaping", "mu")))
+                      gates=Gates(grasp_shaping=getattr(args, "grasp_shaping", "mu")),
+                      shape=RewardShape(cup_dist_target=getattr(args, "cup_dist_target", "container")))
     return ablation(args.ablation, base)
 
 
@@ -239,6 +240,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="the gate of the grasp's shaping terms (fingertip distances, link contacts): "
                         "mu, the paper's (all four fingers on the mug), or lambda (the hand near the mug: a "
                         "dense path from the approach to the grasp; not in the paper)")
+    p.add_argument("--cup-dist-target", default="pour_point", choices=("pour_point", "container"),
+                   help="where r_cup_dist pulls the mug's opening: the pour point rho tests (0.18 m above the "
+                        "bowl's rim centre) or the rim centre itself (Eq. 1 as written)")
     p.add_argument("--curriculum-by", default="iterations", choices=ADVANCE_RULES,
                    help="when a curriculum stage ends: at its iteration (the paper's schedule, scaled by the "
                         "preset), at the samples that iteration means at the preset's env count, or when its "

@@ -74,9 +74,8 @@ class Gates:
     """rho's pour point lies this far above the bowl's rim centre [m]: where the opening of an upright mug
     stands when its bottom is level with the rim (the mug's height), so rho fires as the mug reaches the
     pour pose over the bowl, before it tilts (measured to the rim centre itself, rho fires only with the
-    mug tipped far past the 45 deg where r_tilt peaks, and r_tilt is never earned). r_cup_dist and
-    r_align aim at the container itself, the rim centre (Eq. 1, 2), so they pull the opening on, down
-    into the pour."""
+    mug tipped far past the 45 deg where r_tilt peaks, and r_tilt is never earned). Where r_cup_dist
+    aims: RewardShape.cup_dist_target; r_align aims at the container itself, the rim centre (Eq. 2)."""
     grasp_shaping: str = "mu"
     """Which gate switches on the grasp's shaping terms (r_finger_cup_dist, r_contact):
     "mu", the paper's Eq. 7 (with r_grasp, once four fingers touch: nothing rewards the fingers'
@@ -103,10 +102,19 @@ class RewardShape:
     """r_lift = min(lift of the mug's centre, cap) [m], where the lift reward "ceases to accumulate": the
     lift at which an upright mug's bottom is level with the bowl's rim (0.4 m), the least a pour over
     the rim needs. Over the bowl at the pour pose the mug is at or above it, however it is tilted."""
+    cup_dist_target: str = "pour_point"
+    """Where r_cup_dist = exp(-2 d) pulls the mug's opening: "pour_point", the point rho tests (its
+    optimum lies inside rho's ball, so the carry leads into stage 4, where r_align and r_goal pull the
+    opening down into the bowl), or "container", the bowl's rim centre (Eq. 1 as written: an upright
+    mug's opening cannot reach it, and the term's optimum over a held mug lies outside rho's ball)."""
     tilt_peak_deg: float = 45.0
     """r_tilt peaks when the rim is this far from horizontal [deg] (the paper: about 45)."""
     tilt_width_deg: float = 20.0
     """r_tilt = exp(-((tilt - peak) / width)^2)."""
+
+    def __post_init__(self) -> None:
+        if self.cup_dist_target not in ("pour_point", "container"):
+            raise ValueError(f"cup_dist_target must be 'pour_point' or 'container', got {self.cup_dist_target!r}")
 
 
 #: Default weights (REWARD_TERMS).

@@ -30,7 +30,7 @@ class RewardState:
     mug_omega: np.ndarray  # (B, 3)
     mug_acc: np.ndarray  # (B, 3) finite difference over the control step
     pour_point: np.ndarray  # (B, 3) where rho looks: above the bowl's rim centre by Gates.pour_above_rim
-    container: np.ndarray  # (B, 3) the target container: the bowl's rim centre (r_cup_dist, r_align)
+    container: np.ndarray  # (B, 3) the target container: the bowl's rim centre (r_align)
     finger_touch: np.ndarray  # (B, 4) bool: some link of finger f touches the mug
     link_contacts: np.ndarray  # (B,) number of finger links touching the mug
     in_bowl_fraction: np.ndarray  # (B,)
@@ -158,7 +158,9 @@ def r_lift(s: RewardState, c: TaskConfig) -> np.ndarray:
 
 
 def r_cup_dist(s: RewardState, c: TaskConfig) -> np.ndarray:
-    return np.exp(-2.0 * dist_cup_target(s))  # Eq. (1)
+    """Eq. (1)'s exp(-2 d), d from the opening to RewardShape.cup_dist_target."""
+    d = dist_cup_pour_point(s) if c.shape.cup_dist_target == "pour_point" else dist_cup_target(s)
+    return np.exp(-2.0 * d)
 
 
 def p_tilt(s: RewardState, c: TaskConfig) -> np.ndarray:

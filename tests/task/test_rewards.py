@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from dexpour_ti.task import metrics, rewards
-from dexpour_ti.task.config import ABLATIONS, DEFAULT_WEIGHTS, MOTION_TERMS, STAGE_TERMS, TERM_NAMES, TaskConfig, ablation
+from dexpour_ti.task.config import (ABLATIONS, DEFAULT_WEIGHTS, MOTION_TERMS, STAGE_TERMS, TERM_NAMES, RewardShape,
+                                    TaskConfig, ablation)
 
 CFG = TaskConfig()
 H, R = 0.18, 0.042
@@ -53,8 +54,13 @@ def test_transport_and_pour_terms():
     s = state(mug_pos=np.array([[0.55, 0.0, 0.7]]))
     assert rewards.r_lift(s, CFG)[0] == pytest.approx(0.4)  # capped at the lift that clears the bowl's rim
     assert rewards.r_lift(state(mug_pos=np.array([[0.55, 0.0, 0.2]])), CFG)[0] == pytest.approx(0.2)
-    d = math.dist((0.55, 0.0, 0.18), (0.82, 0.0, 0.40))  # opening to the bowl rim centre (the container)
+    d = math.dist((0.55, 0.0, 0.18), (0.82, 0.0, 0.58))  # opening to the pour point (the default target)
     assert rewards.r_cup_dist(state(), CFG)[0] == pytest.approx(math.exp(-2 * d))
+    d_rim = math.dist((0.55, 0.0, 0.18), (0.82, 0.0, 0.40))  # to the bowl's rim centre (Eq. 1 as written)
+    rim_cfg = TaskConfig(shape=RewardShape(cup_dist_target="container"))
+    assert rewards.r_cup_dist(state(), rim_cfg)[0] == pytest.approx(math.exp(-2 * d_rim))
+    with pytest.raises(ValueError, match="cup_dist_target"):
+        RewardShape(cup_dist_target="bowl")
     # rho looks at the pour point: an opening 0.1 m from it is in, the same 0.1 m from the rim is not
     near_point = state(mug_pos=np.array([[0.72, 0.0, 0.40]]), palm=np.array([[0.67, 0.0, 0.49]]),
                        finger_touch=np.array([[True] * 4]))
