@@ -6,6 +6,9 @@ displacement since the start of the substep is cancelled when it is below mu_s t
 correction (static) and reduced by mu_k times it otherwise (dynamic). Jacobi over contacts, with
 each particle's summed correction scaled by min(1, omega / contact count) (UPP Sec. 4.2.1's
 averaging with over-relaxation omega), so stacks converge without overshoot. Spheres do not rotate.
+A pair's push-out undoes its approach over the substep and separates it at most `max_push` beyond
+(the world's max_depenetration_speed x h): a sphere squeezed deep into another (by a finger, against
+the mug's wall) resolves over substeps instead of leaving at the overlap over one substep (counted).
 """
 
 import taichi as ti
@@ -39,10 +42,11 @@ class ProxySphereSolver:
         self.mu_k = mu_k
         self.omega = omega
         self.dx = ti.Vector.field(3, float, shape=(num_envs, self.capacity))
+        self.capped = ti.field(ti.i32, shape=num_envs)  # pair-iterations whose push-out met max_push
 
     @ti.func
     def func_contacts_particle(self, x: ti.template(), x_prev: ti.template(), num_active: ti.template(),
-                               grid: ti.template(), i_env, i_p):
+                               grid: ti.template(), i_env, i_p, max_push):
         """Particle i_p's correction of one Jacobi iteration of sphere-sphere contact and friction, into
         dx (`World.solve_liquid` runs it over every particle; the per-env layout each env's in turn)."""
         d0 = 2.0 * self.radius
@@ -56,9 +60,15 @@ class ProxySphereSolver:
                 r = rij.norm()
                 if 1e-9 < r < d0:
                     n = rij / r
-                    dlam = 0.5 * (d0 - r)  # equal masses: each sphere takes half
                     dp = (xi - x_prev[i_env, i_p]) - (x[i_env, j] - x_prev[i_env, j])
-                    acc += dlam * n + 0.5 * positional_friction(dp, n, 2.0 * dlam, self.mu_s, self.mu_k)
+                    depth = d0 - r
+                    allowed = ti.max(max_push - dp.dot(n), 0.0)  # (the same for i and j: momentum kept)
+                    if depth > allowed:
+                        depth = allowed
+                        if i_p < j:
+                            self.capped[i_env] += 1
+                    dlam = 0.5 * depth  # equal masses: each sphere takes half
+                    acc += dlam * n + 0.5 * positional_friction(dp, n, depth, self.mu_s, self.mu_k)
                     count += 1
             if count > 0:
                 acc *= ti.min(1.0, self.omega / count)

@@ -120,6 +120,7 @@ class World:
         self.at_room_wall = ti.field(ti.i32, shape=B)  # particles against the room's walls at the step's end
         self.mug_depen_capped = ti.field(ti.i32, shape=B)  # mug-static point-iterations at the push-out cap
         self.particle_mug_depen_capped = ti.field(ti.i32, shape=B)  # particle-mug push-outs at the cap
+        self.particle_static_depen_capped = ti.field(ti.i32, shape=B)  # particle-static push-outs at the cap
         self.mug_friction_capped = ti.field(ti.i32, shape=B)  # mug-static patch-iterations at the Coulomb cone
         # a substep's health check failed (a particle past max_speed, the mug past its bounds): blown_up
         # at the step's end (within the step, particles read blown_up while others would write it)
@@ -246,6 +247,9 @@ class World:
         self.at_room_wall[i_env] = 0
         self.mug_depen_capped[i_env] = 0
         self.particle_mug_depen_capped[i_env] = 0
+        self.particle_static_depen_capped[i_env] = 0
+        if ti.static(not self.fluid_mode):
+            self.proxy.capped[i_env] = 0
         self.mug_friction_capped[i_env] = 0
         if ti.static(self.fluid_mode):
             self.pbf.capped[i_env] = 0
@@ -383,12 +387,18 @@ class World:
 
     @ti.func
     def _func_push_out(self, i_env, i_p, xi, d, n):
-        """Particle i_p at xi, d < radius from a static shape along its normal n, pushed out to touch it,
-        with the statics' friction (positional, on the step's displacement)."""
-        r = self.radius
-        xi += (r - d) * n
+        """Particle i_p at xi, d < radius from a static shape along its normal n, pushed out towards touching
+        it, with the statics' friction (positional, on the step's displacement). The push-out undoes the
+        particle's approach over the substep and moves it out at most at max_depenetration_speed beyond:
+        a particle squeezed into the floor (by a finger) rises over substeps (counted)."""
+        depth = self.radius - d
+        allowed = ti.max(self.cfg.max_depenetration_speed * self.h - (xi - self.x_prev[i_env, i_p]).dot(n), 0.0)
+        if depth > allowed:
+            depth = allowed
+            self.particle_static_depen_capped[i_env] += 1
+        xi += depth * n
         dp = xi - self.x_prev[i_env, i_p]
-        xi += positional_friction(dp, n, r - d, self.mu_ps_s, self.mu_ps_k)
+        xi += positional_friction(dp, n, depth, self.mu_ps_s, self.mu_ps_k)
         self.x[i_env, i_p] = xi
 
     @ti.func
@@ -741,7 +751,8 @@ class World:
 
     @ti.func
     def _stage_proxy_contacts(self, i_env, i_p, _arg: ti.template()):
-        self.proxy.func_contacts_particle(self.x, self.x_prev, self.num_active, self.grid, i_env, i_p)
+        self.proxy.func_contacts_particle(self.x, self.x_prev, self.num_active, self.grid, i_env, i_p,
+                                             self.cfg.max_depenetration_speed * self.h)
 
     @ti.func
     def func_neighbours_env(self, i_env):
@@ -755,7 +766,8 @@ class World:
         the proxy solver's dx."""
         ti.static_assert(not self.fluid_mode, "the per-env layout solves the proxy contacts only")
         for i_p in range(self.capacity):
-            self.proxy.func_contacts_particle(self.x, self.x_prev, self.num_active, self.grid, i_env, i_p)
+            self.proxy.func_contacts_particle(self.x, self.x_prev, self.num_active, self.grid, i_env, i_p,
+                                             self.cfg.max_depenetration_speed * self.h)
 
     def velocities(self) -> None:
         """Stage: velocities from the substep's positions, then XSPH viscosity (fluid)."""
@@ -1001,13 +1013,16 @@ class World:
     def clamp_counts(self) -> dict[str, np.ndarray]:
         """Per env, over the last control step, (num_envs,) int each: particle-substeps whose speed was
         capped at `speed_cap` (the no-tunnelling bound), PBF corrections capped at a quarter spacing
-        (0 with proxies), mug-static contact point-iterations and particle-mug push-outs that met
-        max_depenetration_speed, mug-static friction patches that met the Coulomb cone (the mug slid),
+        (0 with proxies), mug-static contact point-iterations, particle-mug and particle-static push-outs
+        and proxy pairs' push-outs (0 with PBF) that met max_depenetration_speed, mug-static friction patches that met the Coulomb cone (the mug slid),
         neighbours dropped by full lists, and particles against the room's walls at the step's end
         (spilled liquid that slid to the edge of the world)."""
         pbf = self.pbf.capped.to_numpy() if self.fluid_mode else np.zeros(self.num_envs, np.int32)
+        proxy = np.zeros(self.num_envs, np.int32) if self.fluid_mode else self.proxy.capped.to_numpy()
         return {"speed_capped_particles": self.speed_capped.to_numpy(), "pbf_capped_corrections": pbf,
                 "mug_depenetration_caps": self.mug_depen_capped.to_numpy(),
                 "particle_mug_depenetration_caps": self.particle_mug_depen_capped.to_numpy(),
+                "particle_static_depenetration_caps": self.particle_static_depen_capped.to_numpy(),
+                "particle_pair_depenetration_caps": proxy,
                 "mug_friction_cone_clamps": self.mug_friction_capped.to_numpy(),
                 "neighbour_overflow": self.overflowed.to_numpy(), "room_wall_particles": self.at_room_wall.to_numpy()}

@@ -85,6 +85,37 @@ def test_a_particle_sunk_into_a_sphere_leaves_at_the_depenetration_speed():
     assert caps > 0
 
 
+def test_two_proxies_squeezed_together_part_at_the_depenetration_speed():
+    """Two proxy spheres whose centres start 6 mm apart (14 mm of overlap: 13 m/s over one substep) part
+    over substeps at most at WorldConfig.max_depenetration_speed, with equal and opposite velocities
+    (momentum kept); counted."""
+    cfg = WorldConfig(num_envs=1, max_particles=2, liquid=Liquid.PROXY, mug=None, gravity=(0.0, 0.0, 0.0))
+    world = World(cfg)
+    x = np.array([[[0.3, 0.0, 0.5], [0.306, 0.0, 0.5]]])
+    world.set_particles(None, x, mass=0.01)
+    caps = 0
+    for _ in range(2):
+        world.step()
+        v = world.particle_velocities()[0]
+        apart = v[1, 0] - v[0, 0]
+        assert 0 < apart <= cfg.max_depenetration_speed * (1 + 1e-3), v
+        np.testing.assert_allclose(v[0] + v[1], 0.0, atol=1e-6)
+        caps += int(world.clamp_counts()["particle_pair_depenetration_caps"][0])
+    assert caps > 0
+
+
+def test_a_proxy_sunk_into_the_floor_rises_at_the_depenetration_speed():
+    """A proxy sphere 6 mm into the floor (6 m/s over one substep) rises over substeps at most at
+    WorldConfig.max_depenetration_speed, against gravity; counted."""
+    cfg = WorldConfig(num_envs=1, max_particles=1, liquid=Liquid.PROXY, mug=None)
+    world = World(cfg)
+    world.set_particles(None, np.array([[[0.3, 0.0, world.radius - 0.006]]]), mass=0.01)
+    world.step()
+    v = world.particle_velocities()[0, 0]
+    assert 0 < v[2] <= cfg.max_depenetration_speed * (1 + 1e-3), v
+    assert int(world.clamp_counts()["particle_static_depenetration_caps"][0]) > 0
+
+
 @pytest.mark.parametrize("spin, energy_tol, momentum_tol", [(200.0, 1e-3, 0.1), (20.0, 1e-3, 0.02)])
 def test_a_free_spinning_mug_keeps_its_energy_and_angular_momentum(spin, energy_tol, momentum_tol):
     """A mug spinning about an axis 41 deg from its own in free fall (Euler's equations, torque-free)
