@@ -110,6 +110,7 @@ class ArticulationDynamics:
         self.effort_saturated = ti.field(ti.i32, shape=B)  # joint-steps whose drive met its effort limit
         self.factor_explicit = ti.field(ti.i32, shape=B)  # the explicit drives (bits) of A's current factor
         self.factorisations = ti.field(ti.i32, shape=B)  # factors of A computed, until cleared
+        self.drive_work = ti.field(f64, shape=B)  # drives' work (PD + feed-forward) since set_state [J], a running sum
         self.omega = ti.Vector.field(3, f64, shape=(B, L))
         self.alpha = ti.Vector.field(3, f64, shape=(B, L))
         self.acc = ti.Vector.field(3, f64, shape=(B, L))
@@ -279,8 +280,18 @@ class ArticulationDynamics:
             self.factor_explicit[i_env] = explicit
             self.factorisations[i_env] += 1
         cholesky_solve(self.A, i_env, self.rhs, self.qdd, D)
+        work = ti.cast(0.0, ti.f64)
         for i in range(D):
             v = self.qd[i_env, i] + h * self.qdd[i_env, i]
+            # the drive's torque in the implicit step: its PD at the new velocity (kp (target - q - h v)
+            # - kd v), or at its effort limit (explicit), plus the feed-forward
+            lim = self.effort[i]
+            drive_tau = ti.min(ti.max(self.tau_ff[i_env, i], -lim), lim)  # (torque mode)
+            if drive == 1:
+                drive_tau = self.applied[i_env, i] + self.tau_ff[i_env, i]
+                if (explicit >> i) & 1 == 0:
+                    drive_tau = self.tau_ff[i_env, i] + self.kp[i] * (self.target[i_env, i] - self.q[i_env, i] - h * v) \
+                        - self.kd[i] * v
             if enforce_limits == 1:  # the joint velocity limits, as the robots' controllers enforce them
                 if ti.abs(v) > self.vel_limit[i]:
                     self.velocity_clamped[i_env] += 1
@@ -297,6 +308,8 @@ class ArticulationDynamics:
                     self.stop_clamped[i_env] += 1
             self.qd[i_env, i] = v
             self.q[i_env, i] = q
+            work += drive_tau * v * h  # (the velocity the joint moves with, after its limits)
+        self.drive_work[i_env] += work
 
     # ------------------------------------------------------------------ python API
     def set_state(self, q: np.ndarray, qd: np.ndarray | None = None, *, check_limits: bool = True) -> None:
@@ -305,6 +318,7 @@ class ArticulationDynamics:
         qd = np.zeros_like(q) if qd is None else check_joint_array(qd, self.num_envs, name="qd", check_limits=False)
         self.q.from_numpy(q)
         self.qd.from_numpy(qd)
+        self.drive_work.fill(0.0)
 
     def set_targets(self, target: np.ndarray) -> None:
         """Joint position targets [rad], (num_envs, 23), clipped to the joint limits."""
@@ -314,6 +328,11 @@ class ArticulationDynamics:
     def set_feedforward(self, tau: np.ndarray) -> None:
         """Feed-forward joint torques [N m], (num_envs, 23) (added to the drives; torque mode: the command)."""
         self.tau_ff.from_numpy(check_joint_array(tau, self.num_envs, name="tau", check_limits=False))
+
+    def drive_work_done(self) -> np.ndarray:
+        """Per env: the work the drives (PD and feed-forward, gravity compensation included) did on the
+        joints since set_state [J], sum over substeps of tau_drive . qd h, (num_envs,)."""
+        return self.drive_work.to_numpy()
 
     def velocity_clamp_count(self) -> np.ndarray:
         """Per env: joint-steps whose velocity the limits held (VELOCITY_LIMIT) since the count was last

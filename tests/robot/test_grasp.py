@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from dexpour_ti.physics.config import Liquid
-from dexpour_ti.robot.scripted_grasp import PLACEMENT_OFFSETS, hold_metrics, run_grasp
+from dexpour_ti.robot.energy import drive_work, mechanical_energy
+from dexpour_ti.robot.scripted_grasp import GraspTimes, PLACEMENT_OFFSETS, hold_metrics, run_grasp
 
 pytestmark = pytest.mark.slow  # (make test-fast leaves these out)
 
@@ -27,8 +28,22 @@ FLUID_OFFSETS = OFFSETS[:4]
 
 
 @pytest.fixture(scope="module")
-def proxy_run():
-    return run_grasp(Liquid.PROXY, [True] * len(OFFSETS) + [False], mug_offsets=OFFSETS + [(0.0, 0.0)])
+def proxy_audited():
+    """The proxy run and its energy audit: per step, the total energy, the drives' work and the potential
+    energy of the mug and its liquid, (steps, envs) each."""
+    energy: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per step: total, drives' work, mug + liquid PE
+
+    def audit(k, world, robot):
+        e = mechanical_energy(robot)
+        energy.append((e["total"], drive_work(robot), e["mug_potential"] + e["liquid_potential"]))
+
+    log = run_grasp(Liquid.PROXY, [True] * len(OFFSETS) + [False], mug_offsets=OFFSETS + [(0.0, 0.0)], callback=audit)
+    return log, tuple(np.array(a) for a in zip(*energy))
+
+
+@pytest.fixture(scope="module")
+def proxy_run(proxy_audited):
+    return proxy_audited[0]
 
 
 @pytest.fixture(scope="module")
@@ -78,6 +93,23 @@ def test_proxy_grasp_lifts_by_friction(proxy_run):
     assert not proxy_run.world.blown_up_envs().any()
     assert proxy_run.deepest[list(envs)].max() < 1e-3  # no sphere sank a millimetre into a mug (nothing projects)
     _assert_unclamped(proxy_run, envs)
+
+
+def test_the_hold_gains_no_energy_beyond_the_drives_work(proxy_audited):
+    """The energy audit of a grasp: over the 3 s hold (the targets still, the fingers squeezing at their
+    effort limits) the mechanical energy of robot, mug and liquid never rises above its value at the
+    hold's start plus the drives' work by more than 1 % of the potential energy the lift gave the mug
+    and its liquid; nor over the whole episode (measured: never above it)."""
+    log, (total, work, pe) = proxy_audited
+    k0 = int(np.searchsorted(log.times, GraspTimes().lift[1] - 1e-9))
+    envs = list(range(len(OFFSETS)))
+    lifted = (pe[k0] - pe[0])[envs]
+    hold = ((total[k0:] - total[k0]) - (work[k0:] - work[k0])).max(axis=0)[envs]
+    whole = ((total - total[0]) - (work - work[0])).max(axis=0)[envs]
+    print(f"hold: the lift gave {np.round(lifted, 3)} J; largest gain over the drives' work in the hold "
+          f"{np.round(hold, 5)} J, over the episode {np.round(whole, 5)} J")
+    assert lifted.min() > 1.0
+    assert np.all(hold <= 0.01 * lifted) and np.all(whole <= 0.01 * lifted)
 
 
 def test_open_hand_does_not_lift(proxy_run):
