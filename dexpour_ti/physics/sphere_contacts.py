@@ -80,6 +80,9 @@ class SphereContacts:
         self.rs_near_count = ti.field(ti.i32, shape=B)
         self.rs_mug_near = ti.field(ti.i32, shape=(B, S))
         self.rs_mug_near_count = ti.field(ti.i32, shape=B)
+        self.rs_in_mug = ti.field(ti.i32, shape=(B, S))  # in the mug at this iteration's start (1) or not
+        self.rs_body = ti.field(ti.i32, shape=S)  # the rigid body (link) each sphere belongs to
+        self.rs_body.from_numpy(np.arange(S, dtype=np.int32))  # (free spheres: each its own; the robot sets links)
         self.rs_static_near = ti.field(ti.i32, shape=(B, S))  # and those within reach of the static shapes
         self.rs_static_near_count = ti.field(ti.i32, shape=B)
         self.rs_listed = ti.field(ti.i32, shape=(B, S))  # in any list: the spheres whose W the solve reads
@@ -132,6 +135,7 @@ class SphereContacts:
         for i_p in range(self.world.capacity):
             self._func_particle(i_env, i_p, dx)
         if ti.static(self.world.has_mug):
+            self._func_count_mug_touches(i_env)
             for k in range(self.rs_mug_near_count[i_env]):
                 self._func_mug_contact(i_env, self.rs_mug_near[i_env, k])
         for k in range(self.rs_static_near_count[i_env]):
@@ -250,10 +254,37 @@ class SphereContacts:
 
     @ti.func
     def _func_mug_contacts(self):
-        """Spheres vs the mug, every env's listed spheres in parallel (`_func_mug_contact`)."""
+        """Spheres vs the mug, every env's listed spheres in parallel (`_func_mug_contact`), after each
+        env's count of the spheres in the mug (`_func_count_mug_touches`)."""
+        for i_env in range(self.num_envs):
+            self._func_count_mug_touches(i_env)
         for i_env, k_near in ti.ndrange(self.num_envs, self.num_spheres):
             if k_near < self.rs_mug_near_count[i_env]:
                 self._func_mug_contact(i_env, self.rs_mug_near[i_env, k_near])
+
+    @ti.func
+    def _func_count_mug_touches(self, i_env):
+        """Which of env i_env's listed spheres overlap the mug where the impulses so far put them: the
+        contacts of this iteration (rs_in_mug), whose count per body splits the mug's mobility among
+        them (`_func_same_body_touches`)."""
+        r_in, r_out, height, bottom = self.world.mug_dims
+        rot = self.world.mug_rot(i_env)
+        for k in range(self.rs_mug_near_count[i_env]):
+            i_s = self.rs_mug_near[i_env, k]
+            rs = self.rs_radius[i_env, i_s]
+            ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
+            d, _n = sdf.cup_sdf(self.world.to_mug(i_env, ps, rot), r_in, r_out, height, bottom)
+            self.rs_in_mug[i_env, i_s] = 1 if (rs > 0 and d < rs) else 0
+
+    @ti.func
+    def _func_same_body_touches(self, i_env, i_s):
+        """How many listed spheres of sphere i_s's body (itself included) overlap the mug in this iteration."""
+        count = 0
+        for k in range(self.rs_mug_near_count[i_env]):
+            j = self.rs_mug_near[i_env, k]
+            if self.rs_body[j] == self.rs_body[i_s]:
+                count += self.rs_in_mug[i_env, j]
+        return ti.max(count, 1)
 
     @ti.func
     def _func_mug_contact(self, i_env, i_s):
@@ -266,6 +297,10 @@ class SphereContacts:
         is clamped to mu x the accumulated normal impulse (as Box2D / PhysX accumulate impulses; Müller
         et al. 2020, Sec. 3.5): stick while |P_t| <= mu_s P_n, else |P_t| = mu_k P_n and the anchor
         moves with the slider. Each clamp is counted in `friction_capped[env]`.
+        The contacts of one iteration are solved together (Jacobi) and the mug moves by the sum of
+        their impulses, so each sees the mug's mobility times the number of its body's spheres in
+        the mug (mass splitting, Tonge et al. 2012, per rigid body: `rs_body`): n spheres of one heavy
+        link striking the mug push it by the overlap once, not n times (at n times the link's speed).
         """
         r_in, r_out, height, bottom = self.world.mug_dims
         mu_s, mu_k = self.rs_mu[i_env][0], self.rs_mu[i_env][1]
@@ -303,6 +338,8 @@ class SphereContacts:
                     moved = -(now - self.rs_give_world[i_env, i_s]).dot(nw)
                     self.rs_give[i_env, i_s] = ti.min(ti.max(moved / self.rs_give_pred[i_env, i_s], 0.0), 1.0)
                 w_model = w_m
+                split = self._func_same_body_touches(i_env, i_s)
+                w_m *= split  # (mass splitting among this body's contacts)
                 w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
                 # only for a push into the mug's support: elsewhere (a squeeze by the hand) the mug
                 # is balanced by other spheres, not held, and must keep its own mobility; and not
@@ -332,7 +369,8 @@ class SphereContacts:
                     imp_t = ti.Vector.zero(float, 3)  # tangential impulse on the sphere, this iteration
                     rest = ti.Vector.zero(float, 3)  # the slip the contact keeps (sliding)
                     tdir = dpt / ti.max(t, 1e-12)
-                    w_t = self.world.mug_w(i_env, arm, tdir, inv_i) + tdir.dot(self.rs_w[i_env, i_s] @ tdir)
+                    w_t = self.world.mug_w(i_env, arm, tdir, inv_i) * split \
+                        + tdir.dot(self.rs_w[i_env, i_s] @ tdir)
                     if t > 1e-12 and w_t > 0:
                         # the substep's tangential impulse if this iteration cancelled the slip
                         # (through the tangential effective mass), clamped to the Coulomb cone of the

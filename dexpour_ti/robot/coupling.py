@@ -102,6 +102,7 @@ class RobotInWorld:
         tips = [int(np.flatnonzero(model.sphere_link == model.link_index(t))[0]) for t in constants.FINGERTIP_LINKS]
         self.tip_spheres = np.array(tips)
         self.contacts.rs_radius.from_numpy(np.broadcast_to(model.sphere_radius.astype(np.float32), (B, S)).copy())
+        self.contacts.rs_body.from_numpy(model.sphere_link.astype(np.int32))  # (the mug's mass splitting)
         # the world's health bound on the mug: how fast a link can turn (its joints' limits summed; the
         # speed, per pose, `_kernel_push_speed`)
         world.push_spin.fill(float((anc[model.sphere_link] * constants.VELOCITY_LIMIT).sum(axis=1).max()))

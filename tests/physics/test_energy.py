@@ -116,6 +116,27 @@ def test_a_proxy_sunk_into_the_floor_rises_at_the_depenetration_speed():
     assert int(world.clamp_counts()["particle_static_depenetration_caps"][0]) > 0
 
 
+@pytest.mark.parametrize("spheres", [1, 5])
+def test_a_body_striking_the_mug_with_several_spheres_pushes_it_no_faster_than_itself(spheres):
+    """A heavy body (spheres of infinite mass, a column of `spheres` along the mug's side) moving at
+    3 m/s strikes a free mug: the mug is pushed at most at the body's speed plus
+    max_depenetration_speed, however many of its spheres touch (each contact resolving the whole
+    overlap through the mug alone would move it once per contact: five times the body's speed)."""
+    cfg = WorldConfig(num_envs=1, max_particles=0, liquid=Liquid.PROXY, mug=MugGeometry(), gravity=(0.0, 0.0, 0.0))
+    world = World(cfg)
+    world.set_mug_pose(None, (0.3, 0.0, 0.5))
+    r, speed = 0.015, 3.0
+    zs = 0.5 + np.linspace(0.03, 0.15, spheres)
+    centres = np.array([[[0.3 - cfg.mug.outer_radius - r - 0.002, 0.0, z] for z in zs]])
+    body = PointMasses(world, centres, np.inf, r, velocity=np.broadcast_to([speed, 0.0, 0.0], centres.shape).copy())
+    body.contacts.rs_body.from_numpy(np.zeros(spheres, np.int32))  # one rigid body
+    fastest = 0.0
+    for _ in range(6):
+        body.step()
+        fastest = max(fastest, float(np.linalg.norm(world.mug_velocity()[0][0])))
+    assert 0.5 * speed < fastest <= speed + cfg.max_depenetration_speed, fastest
+
+
 @pytest.mark.parametrize("spin, energy_tol, momentum_tol", [(200.0, 1e-3, 0.1), (20.0, 1e-3, 0.02)])
 def test_a_free_spinning_mug_keeps_its_energy_and_angular_momentum(spin, energy_tol, momentum_tol):
     """A mug spinning about an axis 41 deg from its own in free fall (Euler's equations, torque-free)
