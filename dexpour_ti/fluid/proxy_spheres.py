@@ -29,6 +29,19 @@ def positional_friction(dp, n, dlam, mu_s, mu_k):
     return corr
 
 
+@ti.func
+def bounded_depth(depth, separated, max_push):
+    """(the part of an overlap `depth` [m] a push-out may resolve, 1 where the bound bit else 0): the
+    push-out undoes the pair's approach over the substep and separates it at most `max_push` beyond
+    (max_depenetration_speed x h; `separated`: the pair's move apart along the normal so far this
+    substep), so a deep overlap resolves over substeps instead of throwing a body out of it."""
+    allowed = ti.max(max_push - separated, 0.0)
+    capped = 0
+    if depth > allowed:
+        capped = 1
+    return ti.min(depth, allowed), capped
+
+
 @ti.data_oriented
 class ProxySphereSolver:
     """Contacts among proxy spheres of equal radius and mass in each env."""
@@ -61,12 +74,9 @@ class ProxySphereSolver:
                 if 1e-9 < r < d0:
                     n = rij / r
                     dp = (xi - x_prev[i_env, i_p]) - (x[i_env, j] - x_prev[i_env, j])
-                    depth = d0 - r
-                    allowed = ti.max(max_push - dp.dot(n), 0.0)  # (the same for i and j: momentum kept)
-                    if depth > allowed:
-                        depth = allowed
-                        if i_p < j:
-                            self.capped[i_env] += 1
+                    depth, capped = bounded_depth(d0 - r, dp.dot(n), max_push)  # (the same for i and j)
+                    if capped == 1 and i_p < j:
+                        self.capped[i_env] += 1
                     dlam = 0.5 * depth  # equal masses: each sphere takes half
                     acc += dlam * n + 0.5 * positional_friction(dp, n, depth, self.mu_s, self.mu_k)
                     count += 1

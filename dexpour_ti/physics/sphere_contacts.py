@@ -16,6 +16,7 @@ the spheres with its reaction kept per sphere. All sums run in a fixed order (de
 import numpy as np
 import taichi as ti
 
+from dexpour_ti.fluid.proxy_spheres import bounded_depth
 from dexpour_ti.physics import sdf
 from dexpour_ti.physics.config import CouplerConfig, per_env_loops
 from dexpour_ti.physics.world import World
@@ -80,8 +81,8 @@ class SphereContacts:
         self.rs_near_count = ti.field(ti.i32, shape=B)
         self.rs_mug_near = ti.field(ti.i32, shape=(B, S))
         self.rs_mug_near_count = ti.field(ti.i32, shape=B)
-        self.rs_in_mug = ti.field(ti.i32, shape=(B, S))  # in the mug at this iteration's start (1) or not
-        self.rs_body = ti.field(ti.i32, shape=S)  # the rigid body (link) each sphere belongs to
+        self.rs_body = ti.field(ti.i32, shape=S)  # the rigid body (link) each sphere belongs to, < S
+        self.body_in_mug = ti.field(ti.i32, shape=(B, S))  # per body: its listed spheres in the mug, this iteration
         self.rs_body.from_numpy(np.arange(S, dtype=np.int32))  # (free spheres: each its own; the robot sets links)
         self.rs_static_near = ti.field(ti.i32, shape=(B, S))  # and those within reach of the static shapes
         self.rs_static_near_count = ti.field(ti.i32, shape=B)
@@ -264,27 +265,20 @@ class SphereContacts:
 
     @ti.func
     def _func_count_mug_touches(self, i_env):
-        """Which of env i_env's listed spheres overlap the mug where the impulses so far put them: the
-        contacts of this iteration (rs_in_mug), whose count per body splits the mug's mobility among
-        them (`_func_same_body_touches`)."""
+        """Per body, how many of env i_env's listed spheres overlap the mug where the impulses so far put
+        them (body_in_mug): this iteration's contacts, among which each body's split the mug's mobility
+        (`_func_mug_contact`)."""
         r_in, r_out, height, bottom = self.world.mug_dims
         rot = self.world.mug_rot(i_env)
+        for k in range(self.rs_mug_near_count[i_env]):
+            self.body_in_mug[i_env, self.rs_body[self.rs_mug_near[i_env, k]]] = 0
         for k in range(self.rs_mug_near_count[i_env]):
             i_s = self.rs_mug_near[i_env, k]
             rs = self.rs_radius[i_env, i_s]
             ps = self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
             d, _n = sdf.cup_sdf(self.world.to_mug(i_env, ps, rot), r_in, r_out, height, bottom)
-            self.rs_in_mug[i_env, i_s] = 1 if (rs > 0 and d < rs) else 0
-
-    @ti.func
-    def _func_same_body_touches(self, i_env, i_s):
-        """How many listed spheres of sphere i_s's body (itself included) overlap the mug in this iteration."""
-        count = 0
-        for k in range(self.rs_mug_near_count[i_env]):
-            j = self.rs_mug_near[i_env, k]
-            if self.rs_body[j] == self.rs_body[i_s]:
-                count += self.rs_in_mug[i_env, j]
-        return ti.max(count, 1)
+            if rs > 0 and d < rs:
+                self.body_in_mug[i_env, self.rs_body[i_s]] += 1
 
     @ti.func
     def _func_mug_contact(self, i_env, i_s):
@@ -338,7 +332,7 @@ class SphereContacts:
                     moved = -(now - self.rs_give_world[i_env, i_s]).dot(nw)
                     self.rs_give[i_env, i_s] = ti.min(ti.max(moved / self.rs_give_pred[i_env, i_s], 0.0), 1.0)
                 w_model = w_m
-                split = self._func_same_body_touches(i_env, i_s)
+                split = ti.max(self.body_in_mug[i_env, self.rs_body[i_s]], 1)  # (this sphere among them)
                 w_m *= split  # (mass splitting among this body's contacts)
                 w_s = nw.dot(self.rs_w[i_env, i_s] @ nw)
                 # only for a push into the mug's support: elsewhere (a squeeze by the hand) the mug
@@ -352,8 +346,7 @@ class SphereContacts:
                     # at max_depenetration_speed over the substep (whatever the iterations): a deep
                     # overlap (a finger at its stop) resolves over substeps without launching the mug,
                     # a fast link pushes the mug, never through it
-                    allowed = ti.max(self.cfg.max_depenetration_speed * self.world.h - dp.dot(nw), 0.0)
-                    dlam = self._func_capped_depth(i_env, rs - d, allowed) / (w_m + w_s)
+                    dlam = self._func_capped_depth(i_env, rs - d, dp.dot(nw)) / (w_m + w_s)
                     self.rs_give_pred[i_env, i_s] = w_model * dlam
                     self.rs_give_local[i_env, i_s] = rot.transpose() @ (pc - self.world.mug_com[i_env])
                     self.rs_give_world[i_env, i_s] = pc
@@ -420,12 +413,12 @@ class SphereContacts:
         self.rs_static_share[i_env, i_s] = share
 
     @ti.func
-    def _func_capped_depth(self, i_env, depth, allowed):
-        """The part of an overlap an iteration resolves, min(depth, allowed), `allowed` what is left of the
-        substep's separation at max_depenetration_speed; a cap that bites is counted in depen_capped[env]."""
-        if depth > allowed:
-            self.depen_capped[i_env] += 1
-        return ti.min(depth, allowed)
+    def _func_capped_depth(self, i_env, depth, separated):
+        """The part of an overlap an iteration resolves (`bounded_depth`, `separated` the pair's move apart
+        so far this substep); a cap that bites is counted in depen_capped[env]."""
+        out, capped = bounded_depth(depth, separated, self.cfg.max_depenetration_speed * self.world.h)
+        self.depen_capped[i_env] += capped
+        return out
 
     @ti.func
     def _func_static_distance(self, i_env, p):
@@ -457,8 +450,7 @@ class SphereContacts:
                 w_s = n.dot(self.rs_w[i_env, i_s] @ n)
                 if w_s > 0:
                     dp = ps - self.rs_pos_prev[i_env, i_s]
-                    allowed = ti.max(self.cfg.max_depenetration_speed * self.world.h - dp.dot(n), 0.0)
-                    imp = self._func_capped_depth(i_env, rs - d, allowed) / w_s * n
+                    imp = self._func_capped_depth(i_env, rs - d, dp.dot(n)) / w_s * n
                     self.rs_imp[i_env, i_s] += imp
                     self.rs_imp_sub[i_env, i_s] += imp
                     self.rs_pending[i_env, i_s] += self.rs_w[i_env, i_s] @ imp
@@ -497,11 +489,10 @@ class SphereContacts:
                         moved = ((xi - self.world.x_prev[i_env, i_p])
                                  - (self.rs_pos[i_env, i_s] + self.rs_pending[i_env, i_s]
                                     - self.rs_pos_prev[i_env, i_s])).dot(n)
-                        allowed = ti.max(self.cfg.max_depenetration_speed * self.world.h - moved, 0.0)
-                        depth = r + rs - dist
-                        if depth > allowed:
-                            self.p_rs_depen_capped[i_env] += 1
-                        dlam = ti.min(depth, allowed) / (w_p + w_s)
+                        depth, capped = bounded_depth(r + rs - dist, moved,
+                                                      self.cfg.max_depenetration_speed * self.world.h)
+                        self.p_rs_depen_capped[i_env] += capped
+                        dlam = depth / (w_p + w_s)
                         xi += w_p * dlam * n
                         self.p_rs_index[i_env, i_p, used] = i_s
                         self.p_rs_imp[i_env, i_p, used] = -dlam * n

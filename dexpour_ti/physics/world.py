@@ -20,7 +20,7 @@ import numpy as np
 import taichi as ti
 
 from dexpour_ti.fluid.pbf import PBFSolver
-from dexpour_ti.fluid.proxy_spheres import ProxySphereSolver, positional_friction
+from dexpour_ti.fluid.proxy_spheres import ProxySphereSolver, bounded_depth, positional_friction
 from dexpour_ti.physics import math3d, pool, sdf, state
 from dexpour_ti.physics.config import Liquid, WorldConfig
 from dexpour_ti.physics.grid import NeighbourGrid
@@ -391,11 +391,9 @@ class World:
         it, with the statics' friction (positional, on the step's displacement). The push-out undoes the
         particle's approach over the substep and moves it out at most at max_depenetration_speed beyond:
         a particle squeezed into the floor (by a finger) rises over substeps (counted)."""
-        depth = self.radius - d
-        allowed = ti.max(self.cfg.max_depenetration_speed * self.h - (xi - self.x_prev[i_env, i_p]).dot(n), 0.0)
-        if depth > allowed:
-            depth = allowed
-            self.particle_static_depen_capped[i_env] += 1
+        depth, capped = bounded_depth(self.radius - d, (xi - self.x_prev[i_env, i_p]).dot(n),
+                                      self.cfg.max_depenetration_speed * self.h)
+        self.particle_static_depen_capped[i_env] += capped
         xi += depth * n
         dp = xi - self.x_prev[i_env, i_p]
         xi += positional_friction(dp, n, depth, self.mu_ps_s, self.mu_ps_k)
@@ -430,11 +428,8 @@ class World:
             # the approach of the substep undone, and the pair separates at most at
             # max_depenetration_speed beyond it: a particle driven deep into the wall (by a finger)
             # resolves over substeps instead of throwing the mug (counted)
-            allowed = ti.max(self.cfg.max_depenetration_speed * self.h - dp.dot(nw), 0.0)
-            depth = r - d
-            if depth > allowed:
-                self.particle_mug_depen_capped[i_env] += 1
-                depth = allowed
+            depth, capped = bounded_depth(r - d, dp.dot(nw), self.cfg.max_depenetration_speed * self.h)
+            self.particle_mug_depen_capped[i_env] += capped
             dlam = depth / (w_p + w_m)
             corr = positional_friction(dp, nw, depth, self.mu_p_s, self.mu_p_k)
             imp = dlam * nw + corr / (w_p + w_m)
@@ -500,11 +495,8 @@ class World:
                         # the point's approach this substep undone, and it leaves at most at
                         # max_depenetration_speed: a deep overlap resolves over substeps (counted)
                         moved_out = (p - self.mug_point_prev(i_env, p, rot)).dot(n)
-                        allowed = ti.max(self.cfg.max_depenetration_speed * self.h - moved_out, 0.0)
-                        depth = -d
-                        if depth > allowed:
-                            depth = allowed
-                            self.mug_depen_capped[i_env] += 1
+                        depth, capped = bounded_depth(-d, moved_out, self.cfg.max_depenetration_speed * self.h)
+                        self.mug_depen_capped[i_env] += capped
                         dl = depth / self.mug_w(i_env, arm, n, inv_i)
                         lin += dl * n
                         ang += arm.cross(dl * n)

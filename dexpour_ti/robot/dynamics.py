@@ -285,10 +285,9 @@ class ArticulationDynamics:
             v = self.qd[i_env, i] + h * self.qdd[i_env, i]
             # the drive's torque in the implicit step: its PD at the new velocity (kp (target - q - h v)
             # - kd v), or at its effort limit (explicit), plus the feed-forward
-            lim = self.effort[i]
-            drive_tau = ti.min(ti.max(self.tau_ff[i_env, i], -lim), lim)  # (torque mode)
+            drive_tau = self.applied[i_env, i] + self.damping[i] * self.qd[i_env, i]  # (torque mode: the command)
             if drive == 1:
-                drive_tau = self.applied[i_env, i] + self.tau_ff[i_env, i]
+                drive_tau = self.applied[i_env, i] + self.tau_ff[i_env, i]  # (at its effort limit: explicit)
                 if (explicit >> i) & 1 == 0:
                     drive_tau = self.tau_ff[i_env, i] + self.kp[i] * (self.target[i_env, i] - self.q[i_env, i] - h * v) \
                         - self.kd[i] * v

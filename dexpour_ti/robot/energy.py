@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from dexpour_ti.physics.scene import quat_to_matrix
+from dexpour_ti.physics.energy import world_energy
 from dexpour_ti.robot import constants, ik
 from dexpour_ti.robot.coupling import RobotInWorld
 
@@ -32,27 +32,12 @@ def robot_energy(q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def mechanical_energy(robot: RobotInWorld) -> dict[str, np.ndarray]:
-    """Per env [J], (B,) each: the robot's kinetic and potential energy, the mug's, the liquid's, the total."""
-    world = robot.world
-    g = float(np.linalg.norm(world.cfg.gravity))
+    """Per env [J], (B,) each: the robot's kinetic and potential energy, the mug's and the liquid's
+    (physics.energy.world_energy), the total."""
     q, qd = robot.state()
     out = dict(zip(("robot_kinetic", "robot_potential"), robot_energy(q, qd)))
-    x, v = world.particle_positions().astype(np.float64), world.particle_velocities().astype(np.float64)
-    active = np.arange(world.capacity)[None] < world.num_active_particles()[:, None]
-    m_p = world.particle_mass.to_numpy().astype(np.float64)[:, None] * active
-    out["liquid_kinetic"] = (m_p * 0.5 * (v**2).sum(-1)).sum(1)
-    out["liquid_potential"] = (m_p * g * x[..., 2]).sum(1)
-    out["mug_kinetic"] = np.zeros(world.num_envs)
-    out["mug_potential"] = np.zeros(world.num_envs)
-    if world.cfg.mug is not None:
-        vel, omega = (a.astype(np.float64) for a in world.mug_velocity())
-        _, quat = world.mug_pose()
-        inertia = 1.0 / np.array(world.mug_inv_inertia)  # principal, in the mug's frame
-        omega_body = np.einsum("bji,bj->bi", np.stack([quat_to_matrix(qq) for qq in quat]), omega)
-        com = world.mug_com.to_numpy().astype(np.float64)
-        out["mug_kinetic"] = 0.5 * world.mug_mass * (vel**2).sum(-1) + 0.5 * (inertia * omega_body**2).sum(-1)
-        out["mug_potential"] = world.mug_mass * g * com[:, 2]
-    out["total"] = sum(out[k] for k in list(out))
+    out.update(world_energy(robot.world))
+    out["total"] = sum(out.values())
     return out
 
 

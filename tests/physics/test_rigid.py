@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from dexpour_ti.physics.config import Liquid, MugGeometry, WorldConfig
+from dexpour_ti.physics.energy import world_energy
 from dexpour_ti.physics.scene import axis_angle_quat
 from dexpour_ti.physics.world import World
 
@@ -52,16 +53,7 @@ def _reset(world: World, envs: list[int], scenario: list[int]) -> None:
 
 def _energy(world: World) -> np.ndarray:
     """Total mechanical energy per env [J] (particles + mug), potential measured along world z."""
-    x, v = world.particle_positions(), world.particle_velocities()
-    m_p = world.particle_mass.to_numpy()[:, None]
-    n = world.num_active_particles()
-    mask = np.arange(world.capacity)[None] < n[:, None]
-    e = (m_p * mask * (0.5 * (v**2).sum(-1) + G * x[..., 2])).sum(1)
-    vel, om = world.mug_velocity()
-    com = world.mug_com.to_numpy()
-    inertia = 1.0 / np.array(world.mug_inv_inertia)
-    e += world.mug_mass * (0.5 * (vel**2).sum(-1) + G * com[:, 2]) + 0.5 * (inertia * om**2).sum(-1)
-    return e
+    return sum(world_energy(world).values())
 
 
 @pytest.fixture(scope="module")
